@@ -1,0 +1,202 @@
+"""Scenes for the world simulator: named primitive objects placed in the world frame.
+
+A scene is a TOML file so a study can swap the obstacles around an arm without code.
+Every mistake in it is reported as a `ConfigurationError` naming the file, the object
+and the key, because a silently ignored typo would put an obstacle where none was meant.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import pinocchio as pin
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from assistio.errors import ConfigurationError
+
+Vec3 = tuple[float, float, float]
+Positive = Annotated[float, Field(gt=0.0)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class _Object(_Strict):
+    """What every object shares: a name, a pose and whether it takes part in collisions."""
+
+    name: str = Field(min_length=1)
+    position: Vec3 = (0.0, 0.0, 0.0)
+    rpy: Vec3 | None = None
+    quaternion: tuple[float, float, float, float] | None = Field(
+        default=None, description="x, y, z, w (pinocchio's coefficient order)"
+    )
+    collide: bool = True
+
+    @model_validator(mode="after")
+    def _one_orientation(self) -> _Object:
+        if self.rpy is not None and self.quaternion is not None:
+            raise ValueError("give either rpy or quaternion, not both")
+        if self.quaternion is not None and np.linalg.norm(self.quaternion) < 1e-9:
+            raise ValueError("quaternion must not be zero")
+        return self
+
+    def placement(self) -> pin.SE3:
+        """The object's frame in the world frame."""
+        if self.quaternion is not None:
+            x, y, z, w = self.quaternion
+            rotation = pin.Quaternion(w, x, y, z).normalized().matrix()
+        elif self.rpy is not None:
+            rotation = pin.rpy.rpyToMatrix(*self.rpy)
+        else:
+            rotation = np.eye(3)
+        return pin.SE3(rotation, np.asarray(self.position, dtype=float))
+
+
+class Box(_Object):
+    """A box centred on its frame; `size` is the full edge length along x, y, z."""
+
+    shape: Literal["box"]
+    size: tuple[Positive, Positive, Positive]
+
+
+class Cylinder(_Object):
+    """A cylinder centred on its frame, its axis along the frame's z."""
+
+    shape: Literal["cylinder"]
+    radius: Positive
+    length: Positive
+
+
+class Sphere(_Object):
+    """A sphere centred on its frame."""
+
+    shape: Literal["sphere"]
+    radius: Positive
+
+
+class Plane(_Object):
+    """A halfspace {x : normal·x <= offset} in the object's frame; solid below the plane."""
+
+    shape: Literal["plane"]
+    normal: Vec3 = (0.0, 0.0, 1.0)
+    offset: float = 0.0
+
+    @model_validator(mode="after")
+    def _nonzero_normal(self) -> Plane:
+        if np.linalg.norm(self.normal) < 1e-9:
+            raise ValueError("normal must not be zero")
+        return self
+
+
+SceneObject = Annotated[Box | Cylinder | Sphere | Plane, Field(discriminator="shape")]
+SHAPES = ("box", "cylinder", "sphere", "plane")
+
+
+class Scene(_Strict):
+    """Objects around the arm, and the (link, object) pairs allowed to touch.
+
+    `allowed_contacts` holds `[link_or_geometry, object]` pairs (fnmatch patterns), e.g.
+    the base link against the floor it stands on, which would otherwise be a permanent
+    collision.
+    """
+
+    name: str = ""
+    description: str = ""
+    objects: list[SceneObject] = []
+    allowed_contacts: list[tuple[str, str]] = []
+
+    @model_validator(mode="after")
+    def _unique_names(self) -> Scene:
+        seen: set[str] = set()
+        for obj in self.objects:
+            if obj.name in seen:
+                raise ValueError(f"two objects are named {obj.name!r}")
+            seen.add(obj.name)
+        return self
+
+    def get(self, name: str) -> SceneObject:
+        for obj in self.objects:
+            if obj.name == name:
+                return obj
+        raise KeyError(name)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, source: str = "<scene>") -> Scene:
+        """Validate a parsed table; `source` names the origin in error messages."""
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            raise ConfigurationError(_describe(exc, data, source)) from None
+
+    @classmethod
+    def load(cls, ref: str | Path) -> Scene:
+        """A scene from a TOML file, or a shipped scene by its name ("table", "empty")."""
+        path = _locate(ref)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigurationError(f"{path}: cannot read scene: {exc.strerror}") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigurationError(f"{path}: invalid TOML: {exc}") from None
+        return cls.from_dict(data, source=str(path))
+
+
+def shipped_scenes() -> list[str]:
+    """Names of the scenes installed with assistio_sims."""
+    folder = resources.files("assistio_sims") / "scenes"
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def _locate(ref: str | Path) -> Path:
+    path = Path(ref)
+    if isinstance(ref, Path) or path.suffix == ".toml" or len(path.parts) > 1 or path.exists():
+        return path
+    shipped = resources.files("assistio_sims") / "scenes" / f"{ref}.toml"
+    if not shipped.is_file():
+        known = ", ".join(shipped_scenes()) or "none"
+        raise ConfigurationError(f"no shipped scene named {ref!r} (shipped: {known})")
+    return Path(str(shipped))
+
+
+def _describe(exc: ValidationError, data: dict[str, Any], source: str) -> str:
+    """One line per problem: file, object (index and name) and key."""
+    lines = [f"{source}: invalid scene"]
+    for err in exc.errors():
+        where = _location(err["loc"], data)
+        if err["type"] == "union_tag_invalid":
+            given = err.get("ctx", {}).get("tag")
+            message = f"unknown shape {given!r} (expected one of {', '.join(SHAPES)})"
+            where += ".shape"
+        elif err["type"] == "union_tag_not_found":
+            message = f"missing 'shape' (one of {', '.join(SHAPES)})"
+            where += ".shape"
+        elif err["type"] == "extra_forbidden":
+            message = "unknown key"
+        else:
+            message = err["msg"]
+        lines.append(f"  {where}: {message}")
+    return "\n".join(lines)
+
+
+def _location(loc: tuple[int | str, ...], data: dict[str, Any]) -> str:
+    parts: list[str] = []
+    items = list(loc)
+    if len(items) >= 2 and items[0] == "objects" and isinstance(items[1], int):
+        index = items[1]
+        objects = data.get("objects")
+        name = None
+        if isinstance(objects, list) and index < len(objects) and isinstance(objects[index], dict):
+            name = objects[index].get("name")
+        parts.append(f"objects[{index}]" + (f" ({name!r})" if isinstance(name, str) else ""))
+        items = items[2:]
+        if items and items[0] in SHAPES:  # the discriminator's tag, not a key
+            items = items[1:]
+    path = ".".join(parts + [str(i) if isinstance(i, str) else f"[{i}]" for i in items])
+    return path.replace(".[", "[") or "<top level>"

@@ -1,0 +1,330 @@
+"""The simulated world: a velocity-controlled arm integrated at its own fixed rate.
+
+The world runs in its own thread at its own clock (1 kHz by default), independent of
+any pipeline, the way a real arm's controller does: a pipeline that is slow, jittery or
+stalled sees exactly what it would see on hardware, including the arm stopping by itself
+once a velocity command is older than its `max_age`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import TracebackType
+
+import numpy as np
+from pydantic import Field
+
+from assistio.errors import ConfigurationError
+from assistio.kinematics import KinematicModel
+from assistio.plugin import PluginConfig
+from assistio.sim import SimContext, Simulator
+from assistio_sims.collision import CollisionChecker, Pair
+from assistio_sims.scene import Scene
+
+# Falling further behind than this (a GC pause, a loaded machine) drops the lost time
+# instead of bursting through the missed steps.
+_MAX_LAG = 0.05
+_JOIN_TIMEOUT = 5.0
+
+
+@dataclass(frozen=True)
+class WorldState:
+    """A consistent snapshot of the world, taken between two steps."""
+
+    t: float
+    steps: int
+    q: np.ndarray
+    dq: np.ndarray
+    gripper: float
+    collision_events: int
+    in_contact: frozenset[Pair]
+    min_distance: float
+    expired_commands: int
+    overruns: int
+
+
+class _Command:
+    """A velocity command and the moment it stops being valid."""
+
+    def __init__(self, value: np.ndarray) -> None:
+        self.value = value
+        self.deadline = float("inf")
+
+    def set(self, value: np.ndarray, now: float, max_age: float | None) -> None:
+        self.value = value
+        self.deadline = float("inf") if max_age is None else now + max_age
+
+    def expire(self, now: float) -> bool:
+        """Zero the command if it is too old; True the one time it expires."""
+        if now <= self.deadline:
+            return False
+        self.value = np.zeros_like(self.value)
+        self.deadline = float("inf")
+        return True
+
+
+class World:
+    """An arm from its URDF model, moving under joint velocity commands in a scene.
+
+    Positions are clamped to the URDF limits and velocities clipped per joint to the
+    URDF velocity limits (actuator saturation). Contacts are checked every
+    `collision_every` steps and counted once per pair each time it starts touching.
+    `step` is deterministic and can be driven without the thread; `clock` is only used
+    to age commands.
+    """
+
+    def __init__(
+        self,
+        model: KinematicModel,
+        scene: Scene,
+        *,
+        rate_hz: float = 1000.0,
+        q0: np.ndarray | list[float] | None = None,
+        gripper0: float = 1.0,
+        gripper_speed: float = 2.0,
+        collision_every: int = 1,
+        allowed_contacts: tuple[tuple[str, str], ...] = (),
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if rate_hz <= 0.0:
+            raise ValueError(f"rate_hz must be positive, got {rate_hz}")
+        if collision_every < 1:
+            raise ValueError(f"collision_every must be >= 1, got {collision_every}")
+        self.model = model
+        self.scene = scene
+        self.rate_hz = float(rate_hz)
+        self.period = 1.0 / self.rate_hz
+        self.checker = CollisionChecker(model, scene, allowed_contacts=allowed_contacts)
+        self._collision_every = collision_every
+        self._gripper_speed = float(gripper_speed)
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._q = self._initial(q0)
+        self._dq = np.zeros(model.dof)
+        self._gripper = float(np.clip(gripper0, 0.0, 1.0))
+        self._joint_cmd = _Command(np.zeros(model.dof))
+        self._gripper_cmd = _Command(np.zeros(1))
+        self._t = 0.0
+        self._steps = 0
+        self._expired = 0
+        self._overruns = 0
+        self._events = 0
+        self._pair_events: dict[Pair, int] = {}
+        self.checker.update(self._q)
+        self._contacts = self.checker.in_contact()
+        self._min_distance = self.checker.min_distance()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+
+    def _initial(self, q0: np.ndarray | list[float] | None) -> np.ndarray:
+        if q0 is None:
+            return self.model.clamp_position(np.zeros(self.model.dof))
+        q = np.asarray(q0, dtype=float)
+        if q.shape != (self.model.dof,):
+            raise ValueError(f"q0 needs {self.model.dof} values, got {q.size}")
+        if np.any(q < self.model.lower) or np.any(q > self.model.upper):
+            raise ValueError(f"q0 {q.tolist()} is outside the joint limits")
+        return q.copy()
+
+    # -- commands (any thread) ---------------------------------------------------------------
+
+    def set_joint_velocity(
+        self, dq: np.ndarray | list[float], *, max_age: float | None = None
+    ) -> None:
+        """Command joint velocities (rad/s); after `max_age` seconds the world stops the arm."""
+        value = np.array(dq, dtype=float)
+        if value.shape != (self.model.dof,) or not np.all(np.isfinite(value)):
+            raise ValueError(f"expected {self.model.dof} finite joint velocities, got {dq!r}")
+        with self._lock:
+            self._joint_cmd.set(value, self._clock(), max_age)
+
+    def set_gripper_velocity(self, v: float, *, max_age: float | None = None) -> None:
+        """Command the opening rate (fraction of full opening per second, + opens)."""
+        if not np.isfinite(v):
+            raise ValueError(f"gripper velocity must be finite, got {v!r}")
+        with self._lock:
+            self._gripper_cmd.set(np.array([float(v)]), self._clock(), max_age)
+
+    def state(self) -> WorldState:
+        with self._lock:
+            return WorldState(
+                t=self._t,
+                steps=self._steps,
+                q=_frozen(self._q),
+                dq=_frozen(self._dq),
+                gripper=self._gripper,
+                collision_events=self._events,
+                in_contact=self._contacts,
+                min_distance=self._min_distance,
+                expired_commands=self._expired,
+                overruns=self._overruns,
+            )
+
+    def collision_counts(self) -> dict[Pair, int]:
+        """Collision events so far, per (arm geometry, object) pair."""
+        with self._lock:
+            return dict(self._pair_events)
+
+    # -- integration -------------------------------------------------------------------------
+
+    def step(self, dt: float | None = None) -> None:
+        """Advance the world by `dt` (default one period) under the current commands."""
+        dt = self.period if dt is None else dt
+        if dt <= 0.0:
+            raise ValueError(f"dt must be positive, got {dt}")
+        with self._lock:
+            now = self._clock()
+            self._expired += self._joint_cmd.expire(now) + self._gripper_cmd.expire(now)
+            limit = self.model.velocity_limit
+            dq = np.clip(self._joint_cmd.value, -limit, limit)
+            q = np.clip(self._q + dq * dt, self.model.lower, self.model.upper)
+            self._dq = (q - self._q) / dt
+            self._q = q
+            rate = float(
+                np.clip(self._gripper_cmd.value[0], -self._gripper_speed, self._gripper_speed)
+            )
+            self._gripper = float(np.clip(self._gripper + rate * dt, 0.0, 1.0))
+            self._t += dt
+            self._steps += 1
+            if self._steps % self._collision_every == 0:
+                self._check_contacts(q)
+
+    def _check_contacts(self, q: np.ndarray) -> None:
+        self.checker.update(q)
+        contacts = self.checker.in_contact()
+        for pair in contacts - self._contacts:
+            self._pair_events[pair] = self._pair_events.get(pair, 0) + 1
+            self._events += 1
+        self._contacts = contacts
+        self._min_distance = self.checker.min_distance()
+
+    # -- thread ------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Run `step` at `rate_hz` in a thread until `stop`."""
+        if self._thread is not None and self._thread.is_alive():
+            raise RuntimeError("the world is already running")
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="assistio-world", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop and join the thread; idempotent."""
+        self._stop.set()
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            thread.join(_JOIN_TIMEOUT)
+            if thread.is_alive():
+                raise RuntimeError(f"the world thread did not stop within {_JOIN_TIMEOUT} s")
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def check(self) -> None:
+        """Re-raise the exception that ended the world thread, if any."""
+        if self._error is not None:
+            raise self._error
+
+    def _run(self) -> None:
+        deadline = time.monotonic()
+        try:
+            while not self._stop.is_set():
+                self.step(self.period)
+                deadline += self.period
+                delay = deadline - time.monotonic()
+                if delay > 0.0:
+                    time.sleep(delay)
+                elif delay < -_MAX_LAG:
+                    with self._lock:
+                        self._overruns += 1
+                    deadline = time.monotonic()
+        except Exception as exc:
+            self._error = exc
+
+    def __enter__(self) -> World:
+        self.start()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+        if exc_type is None:
+            self.check()
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    out = a.copy()
+    out.setflags(write=False)
+    return out
+
+
+class WorldSimConfig(PluginConfig):
+    """The `[sim.world]` table of a pipeline."""
+
+    arm: str = "generic-6dof"
+    scene: str = "empty"
+    rate_hz: float = Field(default=1000.0, gt=0.0)
+    q0: list[float] | None = None
+
+
+class WorldSim(Simulator):
+    """A `World` as a pipeline simulator; simulated arms find it in the `SimContext`."""
+
+    Config = WorldSimConfig
+
+    def __init__(self, config: PluginConfig, context: SimContext, name: str) -> None:
+        super().__init__(config, context, name)
+        if not isinstance(config, WorldSimConfig):
+            raise TypeError(f"WorldSim needs a WorldSimConfig, got {type(config).__name__}")
+        self.settings = config
+        self._world: World | None = None
+
+    def start(self) -> None:
+        if self._world is not None and self._world.running:
+            raise RuntimeError(f"simulator {self.name!r} is already running")
+        cfg = self.settings
+        model = KinematicModel.from_device(cfg.arm)
+        scene = Scene.load(_scene_ref(cfg.scene, self.context))
+        try:
+            world = World(model, scene, rate_hz=cfg.rate_hz, q0=cfg.q0)
+        except ValueError as exc:
+            raise ConfigurationError(f"[sim.{self.name}]: {exc}") from None
+        world.start()
+        self._world = world
+
+    def stop(self) -> None:
+        if self._world is not None:
+            self._world.stop()
+
+    def check(self) -> None:
+        if self._world is not None:
+            self._world.check()
+
+    @property
+    def world(self) -> World:
+        if self._world is None:
+            raise RuntimeError(f"simulator {self.name!r} is not started")
+        return self._world
+
+    def describe(self) -> str:
+        cfg = self.settings
+        pairs = len(self._world.checker.pairs) if self._world is not None else 0
+        return (
+            f"{self.name}: {cfg.arm} in scene {cfg.scene!r} at {cfg.rate_hz:g} Hz "
+            f"({pairs} collision pairs)"
+        )
+
+
+def _scene_ref(scene: str, context: SimContext) -> str:
+    """A shipped scene name stays a name; anything path-like is relative to the pipeline."""
+    looks_like_path = scene.endswith(".toml") or "/" in scene or "\\" in scene
+    return str(context.resolve(scene)) if looks_like_path else scene

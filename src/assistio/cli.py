@@ -1,0 +1,218 @@
+"""The `assistio` command line: plugins, devices, check, run, sim, inspect.
+
+Every failure is one line on stderr, never a traceback: exit 2 for a bad command
+line or configuration, 1 for a run that failed, 130/143 for SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from assistio import __version__, config, devices, logs, registry
+from assistio.errors import AssistioError, ConfigurationError
+from assistio.pipeline import check_chain
+from assistio.plugin import PluginConfig
+from assistio.runner import EXIT_ERROR, EXIT_SIGINT, EXIT_SIGTERM, Runner
+from assistio.sim import SimContext, Simulator
+from assistio.status import StatusLine
+
+EXIT_USAGE = 2
+
+
+def _fail(message: str, code: int) -> int:
+    print(f"assistio: error: {message}", file=sys.stderr)
+    return code
+
+
+def cmd_plugins(args: argparse.Namespace) -> int:
+    rows = [("NAME", "GROUP", "DISTRIBUTION", "VERSION", "STATUS")]
+    for entry in registry.entries():
+        rows.append(
+            (entry.name, registry.GROUPS[entry.kind], entry.distribution, entry.version,
+             registry.status(entry) if not args.no_import else "not imported")
+        )
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    for row in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(row[:4], widths, strict=True)), row[4])
+    return 0
+
+
+def cmd_devices(args: argparse.Namespace) -> int:
+    print("Device descriptions (devices/):")
+    for name in devices.available():
+        d = devices.load(name)
+        print(f"  {d.name:<22} {d.kind:<10} {d.vendor} {d.model}")
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    pipeline = config.load(args.file)
+    report = check_chain(pipeline)
+    print(f"{args.file}: ok")
+    print(f"  interface {pipeline.interface.plugin} -> sample")
+    for name, reads, writes in report.stages:
+        print(f"  filter {name}: {', '.join(reads) or '-'} -> {', '.join(writes) or '-'}")
+    print(f"  safety -> arm {pipeline.arm.plugin}: {', '.join(report.commands)}")
+    for sim in pipeline.sims:
+        print(f"  sim {sim.name} ({sim.plugin})")
+    for warning in report.warnings:
+        print(f"  warning: {warning}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    pipeline = config.load(args.file)
+    check_chain(pipeline)
+    status = StatusLine(enabled=None if pipeline.pipeline.status and not args.quiet else False)
+    runner = Runner(pipeline, duration=args.duration, record=args.record, status=status)
+    result = runner.run()
+    if result.timing is not None:
+        print(f"timing: {result.timing.format()}", file=sys.stderr)
+    if result.events:
+        kinds: dict[str, int] = {}
+        for event in result.events:
+            kinds[event.kind] = kinds.get(event.kind, 0) + 1
+        listed = ", ".join(f"{k} x{n}" for k, n in sorted(kinds.items()))
+        print(f"safety: {len(result.events)} stop(s): {listed}", file=sys.stderr)
+    if result.record is not None and result.record.exists():
+        print(f"log: {result.record}", file=sys.stderr)
+    for error in result.shutdown_errors:
+        print(f"assistio: shutdown: {error}", file=sys.stderr)
+    if result.exit_code:
+        print(f"assistio: stopped: {result.reason}", file=sys.stderr)
+    return result.exit_code
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    print(logs.format_summary(logs.summarize(args.log)))
+    return 0
+
+
+def _parse_sets(pairs: Sequence[str]) -> dict[str, Any]:
+    """`key=value` pairs with TOML values (strings may be bare)."""
+    options: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise ConfigurationError(f"--set {pair!r}: expected key=value")
+        try:
+            options[key.strip()] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            options[key.strip()] = value
+    return options
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    cls = registry.load("sim", args.name)
+    raw: dict[str, Any] = {}
+    if args.config:
+        path = Path(args.config)
+        try:
+            raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ConfigurationError(f"{path}: {exc}") from None
+    raw.update(_parse_sets(args.set or []))
+    model: type[PluginConfig] = getattr(cls, "Config", PluginConfig)
+    try:
+        options = model.model_validate(raw)
+    except Exception as exc:
+        from pydantic import ValidationError
+
+        if isinstance(exc, ValidationError):
+            err = exc.errors()[0]
+            key = ".".join(str(p) for p in err["loc"])
+            raise ConfigurationError(f"sim {args.name}: {key}: {err['msg']}") from None
+        raise
+    if not issubclass(cls, Simulator):
+        raise ConfigurationError(f"{args.name} is not a simulator")
+    context = SimContext(Path.cwd())
+    sim = cls(options, context, registry.normalise(args.name))
+    received: list[int] = []
+    stop = threading.Event()
+
+    def handler(signum: int, _frame: object) -> None:
+        received.append(signum)
+        stop.set()
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        sim.start()
+        context.add(sim.name, sim)
+        print(f"{sim.describe()} (Ctrl-C to stop)", flush=True)
+        deadline = args.duration
+        waited = 0.0
+        while not stop.wait(0.05):
+            sim.check()
+            waited += 0.05
+            if deadline is not None and waited >= deadline:
+                break
+    finally:
+        sim.stop()
+        for s, h in previous.items():
+            signal.signal(s, h)
+    if received:
+        return EXIT_SIGTERM if received[0] == signal.SIGTERM else EXIT_SIGINT
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="assistio", description="Drive robot arms from assistive interfaces, safely."
+    )
+    parser.add_argument("--version", action="version", version=f"assistio {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("plugins", help="list installed plugins and whether they load")
+    p.add_argument("--no-import", action="store_true", help="list names without importing")
+    p.set_defaults(func=cmd_plugins)
+
+    p = sub.add_parser("devices", help="list device descriptions and connected devices")
+    p.set_defaults(func=cmd_devices)
+
+    p = sub.add_parser("check", help="validate a pipeline without opening any device")
+    p.add_argument("file")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("run", help="run a pipeline")
+    p.add_argument("file")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--record", metavar="PATH", help="record every frame to an MCAP log")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("sim", help="run a registered simulator standalone until interrupted")
+    p.add_argument("name")
+    p.add_argument("--config", metavar="FILE", help="TOML file with the simulator's options")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="one option (repeat)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("inspect", help="summarise an MCAP log: channels, counts, rates")
+    p.add_argument("log")
+    p.set_defaults(func=cmd_inspect)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ConfigurationError as exc:
+        return _fail(str(exc), EXIT_USAGE)
+    except AssistioError as exc:
+        return _fail(str(exc), EXIT_ERROR)
+    except KeyboardInterrupt:
+        return EXIT_SIGINT
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,218 @@
+"""pipeline.toml: parsed, validated into one model per plugin, errors as one line.
+
+Every error names the file, the table and the key, so a user can fix it without a
+traceback; TOML syntax errors keep tomllib's line and column.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from assistio import registry
+from assistio.errors import ConfigurationError
+from assistio.plugin import PluginConfig
+from assistio.registry import Kind
+
+PositiveFloat = Annotated[float, Field(gt=0)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PipelineSection(_Strict):
+    """`[pipeline]`: loop timing."""
+
+    rate: PositiveFloat = 100.0
+    max_command_age: PositiveFloat | None = None
+    duration: PositiveFloat | None = None
+    status: bool = True
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate
+
+    @property
+    def command_age_limit(self) -> float:
+        """Default: three periods, and never less than 10 ms."""
+        return self.max_command_age or max(3.0 / self.rate, 0.01)
+
+
+class Workspace(_Strict):
+    """An axis-aligned box (m, arm base frame) the tool point must stay in."""
+
+    min: tuple[float, float, float]
+    max: tuple[float, float, float]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Workspace:
+        if any(lo >= hi for lo, hi in zip(self.min, self.max, strict=True)):
+            raise ValueError("every min must be below its max")
+        return self
+
+
+class SafetySection(_Strict):
+    """`[safety]`: tightening of the arm's own limits; the stage itself is always there."""
+
+    velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
+    acceleration_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
+    workspace: Workspace | None = None
+    max_sample_age: PositiveFloat | None = None
+
+
+class RecordSection(_Strict):
+    """`[record]`: where to log every frame."""
+
+    path: str | None = None
+    flush_interval: Annotated[float, Field(gt=0, le=1)] = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class StageConfig:
+    """A plugin named by the pipeline, with its validated options."""
+
+    kind: Kind
+    plugin: str
+    name: str
+    table: str
+    options: PluginConfig
+    cls: type
+
+
+@dataclass(frozen=True, slots=True)
+class PipelineConfig:
+    path: Path
+    pipeline: PipelineSection
+    safety: SafetySection
+    record: RecordSection
+    interface: StageConfig
+    arm: StageConfig
+    filters: tuple[StageConfig, ...]
+    sims: tuple[StageConfig, ...]
+
+    @property
+    def base_dir(self) -> Path:
+        return self.path.parent
+
+
+_TOP_LEVEL = {"pipeline", "interface", "filters", "arm", "safety", "record", "sim"}
+
+
+def _validation_error(path: Path, where: str, exc: ValidationError) -> ConfigurationError:
+    """The first pydantic error as 'file: [table] key: problem'."""
+    err = exc.errors()[0]
+    more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
+    key = ".".join(str(p) for p in err["loc"])
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif err["type"] == "missing":
+        msg = "required key is missing"
+    return ConfigurationError(f"{path}: {where} {key}: {msg}{more}".replace("  ", " "))
+
+
+def _section(path: Path, table: str, model: type[BaseModel], raw: Any) -> Any:
+    if not isinstance(raw, Mapping):
+        raise ConfigurationError(f"{path}: [{table}] must be a table")
+    try:
+        return model.model_validate(raw)
+    except ValidationError as exc:
+        raise _validation_error(path, f"[{table}]", exc) from None
+
+
+def _stage(path: Path, kind: Kind, table: str, raw: Any, default_name: str) -> StageConfig:
+    if not isinstance(raw, Mapping):
+        raise ConfigurationError(f"{path}: [{table}] must be a table")
+    options = dict(raw)
+    plugin = options.pop("plugin", None)
+    if plugin is None and kind == "sim":
+        plugin = default_name
+    if not isinstance(plugin, str) or not plugin:
+        raise ConfigurationError(f"{path}: [{table}] plugin: a plugin name (string) is required")
+    name = options.pop("name", default_name if kind == "sim" else registry.normalise(plugin))
+    if not isinstance(name, str):
+        raise ConfigurationError(f"{path}: [{table}] name: must be a string")
+    try:
+        cls = registry.load(kind, plugin)
+    except ConfigurationError as exc:
+        raise ConfigurationError(f"{path}: [{table}] plugin: {exc}") from None
+    except Exception as exc:
+        raise ConfigurationError(f"{path}: [{table}] plugin: {exc}") from None
+    model: type[PluginConfig] = getattr(cls, "Config", PluginConfig)
+    try:
+        validated = model.model_validate(options)
+    except ValidationError as exc:
+        raise _validation_error(path, f"[{table}] ({plugin})", exc) from None
+    return StageConfig(kind, plugin, name, table, validated, cls)
+
+
+def parse(text: str, path: Path) -> PipelineConfig:
+    """Validate a pipeline given as TOML text; `path` names it in errors."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigurationError(f"{path}: invalid TOML: {exc}") from None
+    return build(raw, path)
+
+
+def load(path: str | Path) -> PipelineConfig:
+    """Read and validate a pipeline file without opening any device."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigurationError(f"{path}: cannot read: {exc.strerror}") from None
+    return parse(text, path)
+
+
+def build(raw: Mapping[str, Any], path: Path) -> PipelineConfig:
+    for key in raw:
+        if key not in _TOP_LEVEL:
+            known = ", ".join(sorted(_TOP_LEVEL))
+            raise ConfigurationError(f"{path}: [{key}]: unknown table (known: {known})")
+    for key in ("interface", "arm"):
+        if key not in raw:
+            raise ConfigurationError(f"{path}: [{key}]: required table is missing")
+    filters_raw = raw.get("filters", [])
+    if not isinstance(filters_raw, list):
+        raise ConfigurationError(f"{path}: filters: must be an array of tables ([[filters]])")
+    sims_raw = raw.get("sim", {})
+    if not isinstance(sims_raw, Mapping):
+        raise ConfigurationError(f"{path}: [sim] must be a table of simulator tables")
+
+    sims = tuple(
+        _stage(path, "sim", f"sim.{key}", value, key) for key, value in sims_raw.items()
+    )
+    filters = tuple(
+        _stage(path, "filter", f"filters[{i}]", value, "")
+        for i, value in enumerate(filters_raw)
+    )
+    config = PipelineConfig(
+        path=path,
+        pipeline=_section(path, "pipeline", PipelineSection, raw.get("pipeline", {})),
+        safety=_section(path, "safety", SafetySection, raw.get("safety", {})),
+        record=_section(path, "record", RecordSection, raw.get("record", {})),
+        interface=_stage(path, "interface", "interface", raw["interface"], ""),
+        arm=_stage(path, "arm", "arm", raw["arm"], ""),
+        filters=_unique_names(path, filters),
+        sims=sims,
+    )
+    return config
+
+
+def _unique_names(path: Path, filters: tuple[StageConfig, ...]) -> tuple[StageConfig, ...]:
+    seen: set[str] = set()
+    for stage in filters:
+        if stage.name in seen:
+            raise ConfigurationError(
+                f"{path}: [{stage.table}] name: {stage.name!r} is used by an earlier filter; "
+                "give each a distinct name"
+            )
+        seen.add(stage.name)
+    return filters

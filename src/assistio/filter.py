@@ -1,0 +1,49 @@
+"""The Filter contract: a stateful stage between interface and arm."""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+from assistio.frame import Frame
+from assistio.plugin import Plugin, PluginConfig
+from assistio.sim import SimContext
+
+
+@dataclass(frozen=True, slots=True)
+class StageContext:
+    """What a filter may know about the pipeline it runs in, given once before the run."""
+
+    rate_hz: float
+    arm: object  # assistio.arm.Arm, typed loosely to keep filters importable without it
+    interface: object  # assistio.interface.Interface
+    sim: SimContext | None = None
+
+
+class Filter(Plugin):
+    """Reads some frame signals, writes others; the pipeline checks the chain at load time."""
+
+    #: Signals the filter needs upstream (see assistio.frame.STANDARD_SIGNALS).
+    reads: ClassVar[tuple[str, ...]] = ()
+    #: Signals the filter sets.
+    writes: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, config: PluginConfig, *, name: str) -> None:
+        self.config = config
+        self.name = name
+
+    @classmethod
+    def ports(cls, config: PluginConfig) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """(reads, writes) for this configuration; override when they depend on it."""
+        return cls.reads, cls.writes
+
+    def setup(self, context: StageContext) -> None:
+        """Learn about the arm and interface once devices are configured."""
+
+    def reset(self) -> None:
+        """Forget all state, as at the start of a run."""
+
+    @abstractmethod
+    def step(self, frame: Frame) -> None:
+        """Read the declared signals of `frame` and write the declared outputs."""

@@ -1,0 +1,1 @@
+"""Filters that ship with the core, registered as `assistio.filters` entry points."""

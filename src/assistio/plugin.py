@@ -1,0 +1,19 @@
+"""What every plugin class shares: a typed, strict configuration model."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from pydantic import BaseModel, ConfigDict
+
+
+class PluginConfig(BaseModel):
+    """Base of each plugin's options table; unknown keys and wrong types are errors."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Plugin:
+    """A class a pipeline can name: it validates its own table with `Config`."""
+
+    Config: ClassVar[type[PluginConfig]] = PluginConfig

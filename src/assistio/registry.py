@@ -1,0 +1,147 @@
+"""Plugins found through entry points, imported only when a pipeline names them.
+
+As in python-can, the names are read at start-up (cheap: package metadata only) and
+the module behind a name is imported on first use, so one broken plugin never
+breaks the others or the CLI.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from functools import cache
+from importlib.metadata import EntryPoint, entry_points
+from typing import Any, Literal
+
+from assistio.errors import PluginLoadError, PluginNotFoundError
+
+Kind = Literal["interface", "arm", "filter", "sim"]
+
+GROUPS: dict[Kind, str] = {
+    "interface": "assistio.interfaces",
+    "arm": "assistio.arms",
+    "filter": "assistio.filters",
+    "sim": "assistio.sims",
+}
+
+#: Where the plugins the project knows of live, for the pip hint of a missing one.
+KNOWN_DISTRIBUTIONS: dict[str, str] = {
+    "breeze": "assistio-breeze",
+    "spacenav": "assistio-spacenav",
+    "spacenavigator": "assistio-spacenav",
+    "vive": "assistio-vive",
+    "jaco": "assistio-kinova",
+    "ur5e": "assistio-ur",
+    "ur": "assistio-ur",
+    "lwr4": "assistio-kuka",
+    "lwr": "assistio-kuka",
+    "asibot": "assistio-asibot",
+    "scripted": "assistio-sims",
+    "ideal-arm": "assistio-sims",
+    "world": "assistio-sims",
+}
+
+
+def normalise(name: str) -> str:
+    """Case- and separator-insensitive plugin name: 'Ideal_Arm' == 'ideal-arm'."""
+    return name.strip().lower().replace("_", "-")
+
+
+@dataclass(frozen=True, slots=True)
+class PluginEntry:
+    """One registered plugin, before it is imported."""
+
+    name: str
+    kind: Kind
+    distribution: str
+    version: str
+    entry_point: EntryPoint | None
+    target: str
+
+    def load(self) -> Any:
+        try:
+            if self.entry_point is not None:
+                return self.entry_point.load()
+            module, _, attr = self.target.partition(":")
+            obj: Any = importlib.import_module(module)
+            for part in attr.split("."):
+                obj = getattr(obj, part)
+            return obj
+        except Exception as exc:
+            raise PluginLoadError(
+                f"{self.kind} plugin {self.name!r} from {self.distribution} {self.version} "
+                f"failed to load: {type(exc).__name__}: {exc}"
+            ) from exc
+
+
+def _entry(kind: Kind, ep: EntryPoint) -> PluginEntry:
+    dist = ep.dist
+    return PluginEntry(
+        name=normalise(ep.name),
+        kind=kind,
+        distribution=dist.name if dist else "unknown",
+        version=dist.version if dist else "?",
+        entry_point=ep,
+        target=ep.value,
+    )
+
+
+@cache
+def _scan(kind: Kind) -> dict[str, PluginEntry]:
+    found: dict[str, PluginEntry] = {}
+    for ep in entry_points(group=GROUPS[kind]):
+        entry = _entry(kind, ep)
+        found.setdefault(entry.name, entry)
+    return found
+
+
+def rescan() -> None:
+    """Forget the scan, e.g. after installing a plugin in the same process."""
+    _scan.cache_clear()
+    _load.cache_clear()
+
+
+def entries(kind: Kind | None = None) -> list[PluginEntry]:
+    kinds = [kind] if kind else list(GROUPS)
+    return [e for k in kinds for e in sorted(_scan(k).values(), key=lambda e: e.name)]
+
+
+def find(kind: Kind, name: str) -> PluginEntry:
+    """The entry for `name`, or a `module:attr` path for a plugin that is not packaged."""
+    if ":" in name:
+        return PluginEntry(name, kind, "(import path)", "", None, name)
+    key = normalise(name)
+    try:
+        return _scan(kind)[key]
+    except KeyError:
+        pass
+    installed = ", ".join(sorted(_scan(kind))) or "none"
+    hint = KNOWN_DISTRIBUTIONS.get(key)
+    advice = (
+        f"install it with: pip install {hint}"
+        if hint
+        else "plugins come in their own distributions, e.g. pip install assistio-ur"
+    )
+    raise PluginNotFoundError(
+        f"no installed {kind} plugin is named {name!r} (installed: {installed}); {advice}"
+    )
+
+
+@cache
+def _load(kind: Kind, name: str) -> Any:
+    return find(kind, name).load()
+
+
+def load(kind: Kind, name: str) -> Any:
+    """Import and return the class registered as `name`; errors name the distribution."""
+    return _load(kind, name if ":" in name else normalise(name))
+
+
+def status(entry: PluginEntry) -> str:
+    """'ok', or the one-line import error: what `assistio plugins` shows."""
+    try:
+        entry.load()
+    except PluginLoadError as exc:
+        cause = exc.__cause__
+        return f"error: {type(cause).__name__}: {cause}" if cause else f"error: {exc}"
+    return "ok"

@@ -1,0 +1,335 @@
+"""`assistio run`: the fixed-rate loop, its safe shutdown, and the per-tick record.
+
+Order of a tick: read interface and arm, run the filters, run the safety stage,
+write the arm, check every thread, record. Order of a shutdown, whatever caused it:
+deactivate the arm, close the arm and the interface, close the log, stop simulators.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from assistio import __version__, schemas
+from assistio.arm import Arm
+from assistio.config import PipelineConfig
+from assistio.errors import AssistioError
+from assistio.faults import FaultMonitor
+from assistio.filter import Filter, StageContext
+from assistio.frame import Frame
+from assistio.interface import Interface
+from assistio.lifecycle import State
+from assistio.messages import ArmCommand
+from assistio.pipeline import check_chain, make_arm, make_filters, make_interface, make_sims
+from assistio.recording import Recorder
+from assistio.safety import SafetyEvent, SafetyStage
+from assistio.sim import SimContext, Simulator
+from assistio.status import StatusLine
+from assistio.timing import CycleTimer, TimingSummary
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_SIGINT = 130
+EXIT_SIGTERM = 143
+
+#: Called once per tick after recording, with the frame and the command sent (tests, tools).
+TickHook = Callable[[Frame, ArmCommand], None]
+
+
+@dataclass(slots=True)
+class RunResult:
+    exit_code: int
+    reason: str
+    timing: TimingSummary | None
+    events: list[SafetyEvent] = field(default_factory=list)
+    record: Path | None = None
+    shutdown_errors: list[str] = field(default_factory=list)
+
+
+class _Stop(Exception):
+    """Raised inside the loop to leave it for a signal."""
+
+
+class Runner:
+    """Runs one pipeline until its duration ends, a signal arrives, or something fails."""
+
+    def __init__(
+        self,
+        config: PipelineConfig,
+        *,
+        duration: float | None = None,
+        record: str | Path | None = None,
+        status: StatusLine | None = None,
+        on_tick: TickHook | None = None,
+    ) -> None:
+        self.config = config
+        self.duration = duration if duration is not None else config.pipeline.duration
+        record = record if record is not None else config.record.path
+        self.record_path = None if record is None else config.base_dir / record
+        self.status = status or StatusLine(enabled=False)
+        self.on_tick = on_tick
+        self.events: list[SafetyEvent] = []
+        self.sim_context = SimContext(config.base_dir)
+        self._signal: int | None = None
+        self._wall_offset_ns = time.time_ns() - time.monotonic_ns()
+        self.interface: Interface | None = None
+        self.arm: Arm | None = None
+        self.filters: list[Filter] = []
+        self.sims: list[Simulator] = []
+        self.recorder: Recorder | None = None
+        self.timer = CycleTimer(config.pipeline.period)
+
+    # Public ------------------------------------------------------------------
+    def run(self) -> RunResult:
+        check_chain(self.config)
+        exit_code, reason = EXIT_OK, "completed"
+        previous = self._install_signals()
+        shutdown_errors: list[str] = []
+        try:
+            with FaultMonitor() as monitor:
+                try:
+                    self._start()
+                    self._loop(monitor)
+                    if self._signal is not None:
+                        raise _Stop
+                except _Stop:
+                    name = signal.Signals(self._signal or signal.SIGINT).name
+                    exit_code = EXIT_SIGTERM if self._signal == signal.SIGTERM else EXIT_SIGINT
+                    reason = f"interrupted by {name}"
+                except KeyboardInterrupt:
+                    exit_code, reason = EXIT_SIGINT, "interrupted by SIGINT"
+                except AssistioError as exc:
+                    exit_code, reason = EXIT_ERROR, f"{type(exc).__name__}: {exc}"
+                except Exception as exc:
+                    exit_code, reason = EXIT_ERROR, f"{type(exc).__name__}: {exc}"
+                finally:
+                    shutdown_errors = self._shutdown(reason)
+        finally:
+            self._restore_signals(previous)
+        if exit_code == EXIT_OK and shutdown_errors:
+            exit_code, reason = EXIT_ERROR, f"shutdown failed: {shutdown_errors[0]}"
+        timing = self.timer.summary() if self.timer.ticks else None
+        return RunResult(exit_code, reason, timing, self.events, self.record_path, shutdown_errors)
+
+    def request_stop(self, signum: int = signal.SIGINT) -> None:
+        """Ask the loop to stop at the next tick, as a signal would."""
+        self._signal = signum
+
+    # Start and stop ------------------------------------------------------------
+    def _start(self) -> None:
+        config = self.config
+        self.sims = make_sims(config, self.sim_context)
+        for sim in self.sims:
+            sim.start()
+            self.sim_context.add(sim.name, sim)
+        self.interface = make_interface(config, self.sim_context)
+        self.arm = make_arm(config, self.sim_context)
+        self.filters = make_filters(config)
+        self.interface.configure()
+        self.arm.configure()
+        self.safety = SafetyStage(
+            self.arm.capabilities,
+            self.arm.description,
+            self.arm.kinematics,
+            config.safety,
+            period=config.pipeline.period,
+            max_command_age=config.pipeline.command_age_limit,
+            # An interface slower than the loop holds each sample for a while.
+            max_sample_age=max(
+                config.pipeline.command_age_limit, 3.0 / self.interface.info.rate_hz
+            ),
+        )
+        context = StageContext(config.pipeline.rate, self.arm, self.interface, self.sim_context)
+        self._writes: list[tuple[Filter, tuple[str, ...]]] = []
+        for stage, flt in zip(config.filters, self.filters, strict=True):
+            flt.setup(context)
+            flt.reset()
+            self._writes.append((flt, stage.cls.ports(stage.options)[1]))
+        if self.record_path is not None:
+            self._open_recorder(self.record_path)
+        self.arm.command_timeout = config.pipeline.command_age_limit
+        self.interface.activate()
+        self.arm.activate()
+        self.safety.reset()
+        self._event("lifecycle", "arm active", self.arm.name)
+
+    def _shutdown(self, reason: str) -> list[str]:
+        """Deactivate the arm first, then close everything; collect, never raise."""
+        errors: list[str] = []
+
+        def attempt(what: str, action: Callable[[], object]) -> None:
+            try:
+                action()
+            except Exception as exc:
+                errors.append(f"{what}: {type(exc).__name__}: {exc}")
+
+        arm, interface = self.arm, self.interface
+        if arm is not None and arm.state is State.ACTIVE:
+            attempt(f"deactivate {arm.name}", arm.deactivate)
+        if arm is not None:
+            attempt(f"close {arm.name}", arm.close)
+        if interface is not None:
+            attempt(f"close {interface.name}", interface.close)
+        self.status.finish()
+        if self.recorder is not None:
+            recorder = self.recorder
+            self._event("shutdown", reason, None)
+            if self.timer.ticks:
+                summary = self.timer.summary()
+                attempt("record timing", lambda: recorder.write(
+                    schemas.TIMING_TOPIC, self._log_ns(time.monotonic()), summary_json(summary)
+                ))
+            attempt("close log", recorder.close)
+        for sim in reversed(self.sims):
+            attempt(f"stop {sim.name}", sim.stop)
+        return errors
+
+    def _open_recorder(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        metadata = {
+            "assistio": __version__,
+            "pipeline": str(self.config.path),
+            "rate_hz": repr(self.config.pipeline.rate),
+        }
+        self.recorder = Recorder(
+            path, flush_interval=self.config.record.flush_interval, metadata=metadata
+        )
+        for topic, (name, schema) in schemas.CHANNELS.items():
+            self.recorder.add_channel(topic, name, schema)
+
+    # The loop ------------------------------------------------------------------
+    def _loop(self, monitor: FaultMonitor) -> None:
+        assert self.interface is not None and self.arm is not None
+        interface, arm, safety, timer = self.interface, self.arm, self.safety, self.timer
+        sims, writes, recorder = self.sims, self._writes, self.recorder
+        stall_limit = self.config.pipeline.command_age_limit
+        end = None
+        next_status = 0.0
+        start = timer.start()
+        if self.duration is not None:
+            end = start + self.duration
+        tick = 0
+        while self._signal is None:
+            t = timer.begin_tick()
+            if end is not None and t >= end:
+                break
+            if timer.last_late > stall_limit:
+                self._event(
+                    "stall",
+                    f"loop resumed {timer.last_late:.3f} s late; commands older than "
+                    f"{stall_limit:.3f} s are dropped",
+                    None,
+                )
+            frame = Frame(t, tick, interface.read(), arm.read())
+            producers: dict[str, str] = {}
+            stages: dict[str, dict[str, Any]] | None = {} if recorder else None
+            for flt, outputs in writes:
+                before = [frame.get(s) for s in outputs]
+                flt.step(frame)
+                for signal_name, old in zip(outputs, before, strict=True):
+                    if frame.get(signal_name) is not old:
+                        producers[signal_name] = flt.name
+                if stages is not None:
+                    stages[flt.name] = frame.command_json()
+            now = time.monotonic()
+            command, event = safety.step(frame, now, producers)
+            if event is not None:
+                self.events.append(event)
+                self._event(event.kind, event.message, event.source, now)
+            sent = arm.write(command)
+            latency = time.monotonic() - t
+            interface.check()
+            arm.check()
+            for sim in sims:
+                sim.check()
+            monitor.raise_if_faulted()
+            if recorder is not None:
+                recorder.write(
+                    schemas.FRAME_TOPIC,
+                    self._log_ns(t),
+                    {
+                        "t": t,
+                        "tick": tick,
+                        "sample": frame.sample.to_json() if frame.sample else None,
+                        "state": frame.state.to_json() if frame.state else None,
+                        "stages": stages,
+                        "command": command.to_json(),
+                        "sent": sent.to_json(),
+                        "annotations": frame.annotations,
+                        "timing": {"late_us": timer.last_late * 1e6, "latency_us": latency * 1e6},
+                    },
+                )
+            if self.on_tick is not None:
+                self.on_tick(frame, sent)
+            timer.end_work()
+            tick += 1
+            if t >= next_status:
+                next_status = t + 0.25
+                self._show_status(t - start, frame)
+
+    def _show_status(self, elapsed: float, frame: Frame) -> None:
+        timer = self.timer
+        stopped = self.safety._stopped_for
+        text = (
+            f"{elapsed:7.1f} s  tick {timer.ticks}  jitter p50 {timer.jitter.percentile(50):.0f}"
+            f" µs p99 {timer.jitter.percentile(99):.0f} µs  overruns {timer.overruns}  "
+            f"{'STOPPED: ' + stopped if stopped else 'ok'}"
+        )
+        lines: list[str] = []
+        for flt in self.filters:
+            render = getattr(flt, "status_lines", None)
+            if render is not None:
+                lines.extend(render(frame))
+        self.status.show(text, lines)
+
+    # Helpers -------------------------------------------------------------------
+    def _log_ns(self, t: float) -> int:
+        return int(t * 1e9) + self._wall_offset_ns
+
+    def _event(self, kind: str, message: str, source: str | None, t: float | None = None) -> None:
+        if self.recorder is None:
+            return
+        t = time.monotonic() if t is None else t
+        self.recorder.write(
+            schemas.EVENT_TOPIC,
+            self._log_ns(t),
+            {"t": t, "kind": kind, "message": message, "source": source},
+        )
+
+    def _install_signals(self) -> dict[int, Any] | None:
+        if threading.current_thread() is not threading.main_thread():
+            return None
+
+        def handler(signum: int, _frame: FrameType | None) -> None:
+            self._signal = signum
+
+        previous = {}
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, handler)
+        return previous
+
+    @staticmethod
+    def _restore_signals(previous: dict[int, Any] | None) -> None:
+        if previous:
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
+
+
+def summary_json(summary: TimingSummary) -> dict[str, Any]:
+    return {
+        "ticks": summary.ticks,
+        "period_s": summary.period_s,
+        "mean_period_s": summary.mean_period_s,
+        "jitter_p50_us": summary.jitter_p50_us,
+        "jitter_p99_us": summary.jitter_p99_us,
+        "jitter_max_us": summary.jitter_max_us,
+        "work_p50_us": summary.work_p50_us,
+        "work_p99_us": summary.work_p99_us,
+        "overruns": summary.overruns,
+    }

@@ -1,0 +1,106 @@
+"""The channels of an assistio log and their JSON schemas.
+
+Logs are read by people and tools without assistio installed, so the schemas say
+what each field means; vectors are JSON arrays, and a non-finite number is null.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+FRAME_TOPIC = "/frame"
+EVENT_TOPIC = "/events"
+TIMING_TOPIC = "/timing"
+
+_NUMBER = {"type": ["number", "null"]}
+_VECTOR = {"type": ["array", "null"], "items": _NUMBER}
+_STAMPED = {"type": ["object", "null"], "properties": {"t": _NUMBER}}
+
+FRAME_SCHEMA: dict[str, Any] = {
+    "title": "assistio.Frame",
+    "description": "One pipeline tick: inputs, the command after each filter, what was sent.",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "tick start, monotonic seconds"},
+        "tick": {"type": "integer"},
+        "sample": {
+            "type": ["object", "null"],
+            "description": "interface sample: raw channels, buttons, optional pose",
+            "properties": {"t": _NUMBER, "seq": {"type": "integer"}, "channels": _VECTOR},
+        },
+        "state": {
+            "type": ["object", "null"],
+            "description": "arm state: joint positions (rad) and velocities (rad/s)",
+            "properties": {"t": _NUMBER, "q": _VECTOR, "dq": _VECTOR, "gripper": _NUMBER},
+        },
+        "stages": {
+            "type": ["object", "null"],
+            "description": "per filter name, the action and command signals after it ran",
+            "additionalProperties": {"type": "object"},
+        },
+        "command": {
+            "type": "object",
+            "description": "the command after the safety stage",
+            "properties": {
+                "twist": _STAMPED,
+                "joint": _STAMPED,
+                "impedance": _STAMPED,
+                "gripper": _STAMPED,
+                "stop": {"type": "boolean"},
+                "reasons": {"type": "array", "items": {"type": "string"}},
+            },
+        },
+        "sent": {"type": "object", "description": "what the arm driver actually sent"},
+        "annotations": {
+            "type": "object",
+            "description": "per filter name, values it chose to record (mode, entropy, ...)",
+        },
+        "timing": {
+            "type": "object",
+            "properties": {
+                "late_us": {"type": "number", "description": "start after the deadline"},
+                "latency_us": {"type": "number", "description": "tick start to arm write"},
+            },
+        },
+    },
+    "required": ["t", "tick", "command"],
+}
+
+EVENT_SCHEMA: dict[str, Any] = {
+    "title": "assistio.Event",
+    "description": "Something that happened once: a safety stop, a stall, a fault, shutdown.",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number"},
+        "kind": {"type": "string"},
+        "message": {"type": "string"},
+        "source": {"type": ["string", "null"], "description": "the stage responsible"},
+    },
+    "required": ["t", "kind", "message"],
+}
+
+TIMING_SCHEMA: dict[str, Any] = {
+    "title": "assistio.TimingSummary",
+    "description": "Cycle statistics of the whole run, written once at the end.",
+    "type": "object",
+    "properties": {
+        name: {"type": "number"}
+        for name in (
+            "ticks",
+            "period_s",
+            "mean_period_s",
+            "jitter_p50_us",
+            "jitter_p99_us",
+            "jitter_max_us",
+            "work_p50_us",
+            "work_p99_us",
+            "overruns",
+        )
+    },
+}
+
+CHANNELS: dict[str, tuple[str, dict[str, Any]]] = {
+    FRAME_TOPIC: ("assistio.Frame", FRAME_SCHEMA),
+    EVENT_TOPIC: ("assistio.Event", EVENT_SCHEMA),
+    TIMING_TOPIC: ("assistio.TimingSummary", TIMING_SCHEMA),
+}
