@@ -1,0 +1,53 @@
+"""Pipeline texts shared by the runner tests: a scripted operator drives the ideal arm."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from assistio import config
+from assistio.config import PipelineConfig
+
+BASE = """
+[pipeline]
+rate = {rate}
+max_command_age = {max_age}
+status = false
+
+[sim.world]
+arm = "generic-6dof"
+scene = "empty"
+rate_hz = 1000.0
+q0 = [0.0, -1.2, 1.6, -1.97, -1.57, 0.0]
+
+[interface]
+plugin = "{interface}"
+rate_hz = {rate}
+steps = [{{ t = 0.0, channels = [0.5, 0.0, 0.3, 0.0, 0.0, 0.0] }}]
+
+[[filters]]
+plugin = "axes-to-twist"
+linear_scale = 0.1
+
+{filters}
+
+[arm]
+plugin = "{arm}"
+"""
+
+
+def pipeline(
+    tmp_path: Path,
+    filters: str = "",
+    *,
+    rate: float = 100.0,
+    max_age: float = 0.05,
+    interface: str = "scripted",
+    arm: str = "ideal-arm",
+    extra: str = "",
+) -> PipelineConfig:
+    text = BASE.format(
+        rate=rate, max_age=max_age, filters=filters, interface=interface, arm=arm
+    ) + extra
+    path = tmp_path / "pipeline.toml"
+    path.write_text(text)
+    return config.load(path)
