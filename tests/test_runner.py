@@ -68,7 +68,7 @@ def test_nan_from_a_filter_stops_the_arm_in_the_same_tick(tmp_path: Path) -> Non
         '[[filters]]\nplugin = "fixtures.runner_stages:NaNTwist"\nname = "nan-maker"\n'
         "start = 30\nticks = 5\n",
     )
-    runner = Runner(cfg, duration=0.6, record="run.mcap")
+    runner = Runner(cfg, duration=0.6, record=tmp_path / "run.mcap")
     ticks = record_ticks(runner)
     result = runner.run()
     assert result.exit_code == EXIT_OK
@@ -99,7 +99,7 @@ def test_a_stalled_loop_is_stopped_by_age_and_the_stale_command_is_dropped(
         "start = 20\nseconds = 0.5\n",
         max_age=max_age,
     )
-    runner = Runner(cfg, duration=1.2, record="run.mcap")
+    runner = Runner(cfg, duration=1.2, record=tmp_path / "run.mcap")
     ticks = record_ticks(runner)
     with WorldProbe(runner) as probe:
         result = runner.run()

@@ -70,8 +70,13 @@ class Runner:
     ) -> None:
         self.config = config
         self.duration = duration if duration is not None else config.pipeline.duration
-        record = record if record is not None else config.record.path
-        self.record_path = None if record is None else config.base_dir / record
+        # --record is relative to the working directory, [record] path to the pipeline file.
+        if record is not None:
+            self.record_path: Path | None = Path(record)
+        elif config.record.path is not None:
+            self.record_path = config.base_dir / config.record.path
+        else:
+            self.record_path = None
         self.status = status or StatusLine(enabled=False)
         self.on_tick = on_tick
         self.events: list[SafetyEvent] = []
