@@ -41,9 +41,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from assistio_sims.ideal_arm import IdealArm
-from assistio_sims.scripted import ScriptedInterface
-from assistio_sims.world import WorldSim
 
 from assistio import config as pipeline_config
 from assistio.filter import Filter
@@ -52,6 +49,9 @@ from assistio.messages import ArmCommand, ArmState, InterfaceSample, JointComman
 from assistio.plugin import PluginConfig
 from assistio.runner import Runner
 from assistio.sim import SimContext
+from assistio_sims.ideal_arm import IdealArm
+from assistio_sims.scripted import ScriptedInterface
+from assistio_sims.world import WorldSim
 
 RATE_HZ = 1000.0
 PASSTHROUGH_FILTERS = 4

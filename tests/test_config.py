@@ -14,13 +14,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from assistio_sims.ideal_arm import IdealArm, IdealArmConfig
-from assistio_sims.scripted import ScriptedConfig, ScriptedInterface
 
 from assistio import config
 from assistio.errors import ConfigurationError
 from assistio.filters.axes_to_twist import AxesToTwist, AxesToTwistConfig
 from assistio.pipeline import check_chain
+from assistio_sims.ideal_arm import IdealArm, IdealArmConfig
+from assistio_sims.scripted import ScriptedConfig, ScriptedInterface
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "tests" / "fixtures"
@@ -49,6 +49,9 @@ class Bad:
     text: str | bytes | None  # None: the file does not exist
     expected: tuple[str, ...]
     absent: tuple[str, ...] = ()
+    #: Also run through `assistio check` (extra variants are checked in process only, since
+    #: every subprocess costs the CLI's start-up time).
+    cli: bool = True
 
 
 BAD = [
@@ -71,6 +74,7 @@ BAD = [
         "unknown-key-second-filter",
         INTERFACE + TWIST + '[[filters]]\nplugin = "passthrough"\nlevel = 1\n' + ARM,
         ("[filters[1]] (passthrough) level: unknown key",),
+        cli=False,
     ),
     Bad(
         "wrong-type-rate",
@@ -81,16 +85,19 @@ BAD = [
         "wrong-type-plugin-option",
         INTERFACE + TWIST + 'linear_scale = "big"\n' + ARM,
         ("[filters[0]] (axes-to-twist) linear_scale:", "valid number"),
+        cli=False,
     ),
     Bad(
         "out-of-range-safety",
         INTERFACE + TWIST + ARM + "[safety]\nvelocity_scale = 1.5\n",
         ("[safety] velocity_scale:", "less than or equal to 1"),
+        cli=False,
     ),
     Bad(
         "missing-plugin-option",
         '[interface]\nplugin = "scripted"\n' + TWIST + ARM,
         ("[interface] (scripted) steps: required key is missing",),
+        cli=False,
     ),
     Bad(
         "unknown-plugin-known-distribution",
@@ -111,6 +118,7 @@ BAD = [
         "unknown-filter-plugin",
         INTERFACE + '[[filters]]\nplugin = "ideal-arm"\n' + ARM,
         ("[filters[0]] plugin:", "no installed filter plugin is named 'ideal-arm'"),
+        cli=False,
     ),
     Bad(
         "input-nobody-produces",
@@ -128,6 +136,7 @@ BAD = [
         + '[[filters]]\nplugin = "chain_filters:SampleToAction"\n'
         + ARM,
         ("[filters[0]] (chain_filters:ActionToTwist):", "reads action"),
+        cli=False,
     ),
     Bad(
         "arm-accepts-nothing-produced",
@@ -142,6 +151,7 @@ BAD = [
         "no-command-at-all",
         INTERFACE + '[[filters]]\nplugin = "passthrough"\n' + ARM,
         ("[arm] (ideal-arm):", "produced: no command"),
+        cli=False,
     ),
     Bad(
         "invalid-toml",
@@ -169,6 +179,7 @@ BAD = [
         INTERFACE + TWIST + 'name = "stage"\n[[filters]]\nplugin = "passthrough"\n'
         'name = "stage"\n' + ARM,
         ("[filters[1]] name: 'stage' is used by an earlier filter",),
+        cli=False,
     ),
     Bad(
         "missing-file",
@@ -181,6 +192,7 @@ BAD = [
         ("not UTF-8 text",),
     ),
 ]
+CLI_BAD = [c for c in BAD if c.cli]
 
 
 def _write(directory: Path, case: Bad) -> Path:
@@ -253,7 +265,7 @@ def cli_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def cli_results(cli_dir: Path) -> dict[str, Result]:
     """Every `assistio check` of this module, run concurrently to keep the module fast."""
-    jobs = {case.id: _cli("check", str(_write(cli_dir, case)), cwd=cli_dir) for case in BAD}
+    jobs = {c.id: _cli("check", str(_write(cli_dir, c)), cwd=cli_dir) for c in CLI_BAD}
     jobs["demo"] = _cli("check", str(DEMO), cwd=cli_dir)
     jobs["markers"] = _cli("check", str(_marker_pipeline(cli_dir)), cwd=cli_dir)
     results = {}
@@ -271,7 +283,7 @@ def fixtures_on_path(monkeypatch: pytest.MonkeyPatch) -> None:
 # -- the command line ------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("case", BAD, ids=[c.id for c in BAD])
+@pytest.mark.parametrize("case", CLI_BAD, ids=[c.id for c in CLI_BAD])
 def test_check_rejects_with_one_line(
     case: Bad, cli_results: dict[str, Result], cli_dir: Path
 ) -> None:

@@ -212,7 +212,7 @@ def test_signals_stop_the_run_with_their_exit_code(
 def test_demo_records_the_configured_rate_for_ten_seconds(tmp_path: Path) -> None:
     log = tmp_path / "demo.mcap"
     proc = _assistio("run", str(DEMO), "--record", str(log), "--quiet")
-    out, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     # Read with the plain mcap package only, as a user without assistio would.
     with open(log, "rb") as f:

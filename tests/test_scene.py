@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from assistio_sims.scene import Box, Plane, Scene, Sphere, shipped_scenes
 
 from assistio.errors import ConfigurationError
+from assistio_sims.scene import Box, Plane, Scene, Sphere, shipped_scenes
 
 
 def test_shipped_scenes_load_by_name() -> None:

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from assistio_sims.collision import CollisionChecker
-from assistio_sims.scene import Scene
-from assistio_sims.world import World, WorldSim
 
 from assistio.errors import ConfigurationError
 from assistio.kinematics import KinematicModel
 from assistio.sim import SimContext
+from assistio_sims.collision import CollisionChecker
+from assistio_sims.scene import Scene
+from assistio_sims.world import World, WorldSim
 
 UPRIGHT = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])
 READY = np.array([0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0])
