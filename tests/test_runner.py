@@ -198,7 +198,7 @@ def test_signals_stop_the_run_with_their_exit_code(
         time.sleep(0.1)
     time.sleep(0.5)
     proc.send_signal(signum)
-    out, err = proc.communicate(timeout=20)
+    _, err = proc.communicate(timeout=20)
     assert proc.returncode == code, err
     assert "Traceback" not in err
     assert f"interrupted by {signal.Signals(signum).name}" in err
