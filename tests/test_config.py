@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from assistio import config
+from assistio import config, registry
 from assistio.errors import ConfigurationError
 from assistio.filters.axes_to_twist import AxesToTwist, AxesToTwistConfig
 from assistio.pipeline import check_chain
@@ -280,6 +280,14 @@ def fixtures_on_path(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.syspath_prepend(str(FIXTURES))
 
 
+def _skip_if_installed(case: Bad) -> None:
+    """The 'known distribution' hint case only holds while assistio-ur is not installed."""
+    if case.id == "unknown-plugin-known-distribution" and any(
+        e.name == "ur5e" for e in registry.entries("arm")
+    ):
+        pytest.skip("assistio-ur is installed in this environment")
+
+
 # -- the command line ------------------------------------------------------------------------
 
 
@@ -287,6 +295,7 @@ def fixtures_on_path(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_check_rejects_with_one_line(
     case: Bad, cli_results: dict[str, Result], cli_dir: Path
 ) -> None:
+    _skip_if_installed(case)
     result = cli_results[case.id]
     assert result.code == 2, result.stderr
     assert "Traceback" not in result.stderr
@@ -352,6 +361,7 @@ def test_marker_fixtures_do_leave_markers(tmp_path: Path, fixtures_on_path: None
 
 @pytest.mark.parametrize("case", BAD, ids=[c.id for c in BAD])
 def test_load_rejects_with_one_line(case: Bad, tmp_path: Path, fixtures_on_path: None) -> None:
+    _skip_if_installed(case)
     path = _write(tmp_path, case)
     with pytest.raises(ConfigurationError) as info:
         check_chain(config.load(path))

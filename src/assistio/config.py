@@ -135,7 +135,9 @@ def _stage(path: Path, kind: Kind, table: str, raw: Any, default_name: str) -> S
         plugin = default_name
     if not isinstance(plugin, str) or not plugin:
         raise ConfigurationError(f"{path}: [{table}] plugin: a plugin name (string) is required")
-    name = options.pop("name", default_name if kind == "sim" else registry.normalise(plugin))
+    # A `module:Class` plugin is named after its class by default.
+    default = default_name if kind == "sim" else registry.normalise(plugin.rpartition(":")[2])
+    name = options.pop("name", default)
     if not isinstance(name, str):
         raise ConfigurationError(f"{path}: [{table}] name: must be a string")
     try:

@@ -61,12 +61,3 @@ class Frame:
         return ArmCommand(
             twist=self.twist, joint=self.joint, impedance=self.impedance, gripper=self.gripper
         )
-
-    def command_json(self) -> dict[str, Any]:
-        """The command signals as they stand now (what the recorder logs after each filter)."""
-        out: dict[str, Any] = {}
-        for name in ("action", *COMMAND_SIGNALS):
-            value = getattr(self, name)
-            if value is not None:
-                out[name] = value.to_json()
-        return out

@@ -77,8 +77,10 @@ def check_chain(config: PipelineConfig) -> ChainReport:
             )
         produced.update(writes)
         stages.append((stage.name, tuple(reads), tuple(writes)))
-    arm = make_arm(config, None)
-    caps = arm.capabilities
+    try:
+        caps = make_arm(config, None).capabilities
+    except ConfigurationError as exc:
+        raise ConfigurationError(f"{_where(config, config.arm)}: {exc}") from None
     commands = tuple(s for s in COMMAND_SIGNALS if s in produced)
     accepted = [s for s in commands if caps.accepts(s)]
     modes = ", ".join(sorted(caps.modes))

@@ -238,10 +238,12 @@ class Runner:
                 before = [frame.get(s) for s in outputs]
                 flt.step(frame)
                 for signal_name, old in zip(outputs, before, strict=True):
-                    if frame.get(signal_name) is not old:
+                    value = frame.get(signal_name)
+                    if value is not old:
                         producers[signal_name] = flt.name
-                if stages is not None:
-                    stages[flt.name] = frame.command_json()
+                        if stages is not None:
+                            changed = stages.setdefault(flt.name, {})
+                            changed[signal_name] = value.to_json() if value is not None else None
             now = time.monotonic()
             command, event = safety.step(frame, now, producers)
             if event is not None:

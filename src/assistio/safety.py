@@ -39,7 +39,9 @@ class SafetyEvent:
 
 
 def _finite(values: Vector | None) -> bool:
-    return values is None or bool(np.isfinite(values).all())
+    # One C call: the sum is non-finite when any element is (or the values are absurd,
+    # beyond 1e308, which deserves a stop as much).
+    return values is None or math.isfinite(values.sum())
 
 
 def _scale_to_norm(v: Vector, limit: float) -> Vector:
@@ -50,7 +52,7 @@ def _scale_to_norm(v: Vector, limit: float) -> Vector:
 
 def _scale_to_box(v: Vector, limit: Vector) -> Vector:
     """Shrink `v` uniformly so every |v_i| <= limit_i; direction is kept."""
-    ratio = float(np.max(np.abs(v) / limit)) if v.size else 0.0
+    ratio = float((np.abs(v) / limit).max()) if v.size else 0.0
     return v / ratio if ratio > 1.0 else v
 
 

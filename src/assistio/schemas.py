@@ -35,7 +35,11 @@ FRAME_SCHEMA: dict[str, Any] = {
         },
         "stages": {
             "type": ["object", "null"],
-            "description": "per filter name, the action and command signals after it ran",
+            "description": (
+                "per filter name, the signals it changed (action, twist, joint, ...); a "
+                "filter that changed nothing is absent, so each stage's command is the "
+                "previous one updated by these"
+            ),
             "additionalProperties": {"type": "object"},
         },
         "command": {

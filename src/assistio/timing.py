@@ -20,7 +20,8 @@ class LogHistogram:
     """Counts of non-negative durations (µs) in log-spaced bins; percentiles from counts."""
 
     def __init__(self) -> None:
-        self._counts = np.zeros(int(math.log1p(_MAX_US) * _BINS_PER_E) + 2, dtype=np.int64)
+        # A list, not an array: one Python-level increment per tick is the hot path.
+        self._counts = [0] * (int(math.log1p(_MAX_US) * _BINS_PER_E) + 2)
         self.count = 0
         self.max_us = 0.0
 

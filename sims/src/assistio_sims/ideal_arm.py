@@ -80,6 +80,12 @@ class IdealArm(Arm):
             )
         self._world = world
 
+    def _seed(self, state: ArmState) -> None:
+        """A velocity arm holds still on activation, whatever the world was last told."""
+        world = self.world
+        world.set_joint_velocity(np.zeros(world.model.dof))
+        world.set_gripper_velocity(0.0)
+
     def _on_close(self) -> None:
         if self._world is not None:
             self._world.set_joint_velocity(np.zeros(self._world.model.dof))

@@ -1,0 +1,290 @@
+"""The device lifecycle: legal and illegal transitions, idempotent close, and what an arm
+may do in each state (with the ideal arm moving a running simulated world)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from assistio.errors import LifecycleError
+from assistio.lifecycle import Lifecycle, State
+from assistio.messages import ArmCommand, ArmState, GripperCommand, JointCommand
+from assistio.sim import SimContext
+from assistio_sims.ideal_arm import IdealArm, IdealArmConfig
+from assistio_sims.world import WorldSim
+
+Q0 = np.array([0.0, -1.2, 1.6, -1.97, -1.57, 0.0])
+
+
+class Recorder(Lifecycle):
+    """Records every hook; `fail` names a hook that raises after being recorded."""
+
+    name = "recorder"
+
+    def __init__(self, fail: str | None = None) -> None:
+        super().__init__()
+        self.calls: list[str] = []
+        self.fail = fail
+
+    def _hook(self, verb: str) -> None:
+        self.calls.append(verb)
+        if verb == self.fail:
+            raise RuntimeError(f"{verb} failed")
+
+    def _on_configure(self) -> None:
+        self._hook("configure")
+
+    def _on_activate(self) -> None:
+        self._hook("activate")
+
+    def _on_deactivate(self) -> None:
+        self._hook("deactivate")
+
+    def _on_close(self) -> None:
+        self._hook("close")
+
+
+# -- the state machine -----------------------------------------------------------------------
+
+
+def test_legal_sequence() -> None:
+    device = Recorder()
+    assert device.state is State.UNCONFIGURED
+    seen = []
+    for verb in ("configure", "activate", "deactivate", "activate", "close"):
+        getattr(device, verb)()
+        seen.append(device.state)
+    assert seen == [State.INACTIVE, State.ACTIVE, State.INACTIVE, State.ACTIVE, State.CLOSED]
+    # close from ACTIVE deactivates first.
+    assert device.calls == [
+        "configure", "activate", "deactivate", "activate", "deactivate", "close"
+    ]
+
+
+@pytest.mark.parametrize(
+    ("setup", "verb", "message"),
+    [
+        ((), "activate", "recorder: cannot activate while unconfigured"),
+        ((), "deactivate", "recorder: cannot deactivate while unconfigured"),
+        (("configure",), "configure", "recorder: cannot configure while inactive"),
+        (("configure",), "deactivate", "recorder: cannot deactivate while inactive"),
+        (("configure", "activate"), "activate", "recorder: cannot activate while active"),
+        (("configure", "activate"), "configure", "recorder: cannot configure while active"),
+        (("close",), "configure", "recorder: cannot configure while closed"),
+        (("configure", "close"), "activate", "recorder: cannot activate while closed"),
+    ],
+)
+def test_illegal_transitions_raise_and_change_nothing(
+    setup: tuple[str, ...], verb: str, message: str
+) -> None:
+    device = Recorder()
+    for step in setup:
+        getattr(device, step)()
+    state, calls = device.state, list(device.calls)
+    with pytest.raises(LifecycleError) as info:
+        getattr(device, verb)()
+    assert str(info.value) == message
+    assert device.state is state
+    assert device.calls == calls
+
+
+def test_close_is_idempotent_from_every_state() -> None:
+    expected = {
+        (): ["close"],
+        ("configure",): ["configure", "close"],
+        ("configure", "activate"): ["configure", "activate", "deactivate", "close"],
+    }
+    for setup, calls in expected.items():
+        device = Recorder()
+        for step in setup:
+            getattr(device, step)()
+        device.close()
+        device.close()
+        assert device.state is State.CLOSED
+        assert device.calls == calls
+
+
+def test_failing_deactivate_still_closes() -> None:
+    device = Recorder(fail="deactivate")
+    device.configure()
+    device.activate()
+    with pytest.raises(RuntimeError, match="deactivate failed"):
+        device.close()
+    assert device.calls == ["configure", "activate", "deactivate", "close"]
+    assert device.state is State.CLOSED
+    device.close()
+    assert device.calls == ["configure", "activate", "deactivate", "close"]
+
+
+def test_failing_hooks_leave_the_state_as_it_was() -> None:
+    device = Recorder(fail="configure")
+    with pytest.raises(RuntimeError):
+        device.configure()
+    assert device.state is State.UNCONFIGURED
+    device.fail = "activate"
+    device.configure()
+    with pytest.raises(RuntimeError):
+        device.activate()
+    assert device.state is State.INACTIVE
+    assert device.calls == ["configure", "configure", "activate"]
+
+
+def test_require_active() -> None:
+    device = Recorder()
+    with pytest.raises(LifecycleError, match="recorder: command while unconfigured, not active"):
+        device.require_active()
+    device.configure()
+    with pytest.raises(LifecycleError, match="recorder: write while inactive, not active"):
+        device.require_active("write")
+    device.activate()
+    device.require_active()
+
+
+def test_context_manager_configures_and_closes() -> None:
+    device = Recorder()
+    with device as entered:
+        assert entered is device
+        assert device.state is State.INACTIVE
+        device.activate()
+    assert device.state is State.CLOSED
+    assert device.calls == ["configure", "activate", "deactivate", "close"]
+
+    failing = Recorder()
+    with pytest.raises(KeyError), failing:
+        raise KeyError("boom")
+    assert failing.state is State.CLOSED
+    assert failing.calls == ["configure", "close"]
+
+
+# -- an arm in a simulated world -------------------------------------------------------------
+
+
+@pytest.fixture
+def context() -> Iterator[SimContext]:
+    ctx = SimContext()
+    sim = WorldSim(WorldSim.Config(arm="generic-6dof", q0=Q0.tolist()), ctx, "world")
+    sim.start()
+    ctx.add("world", sim)
+    try:
+        yield ctx
+    finally:
+        sim.stop()
+
+
+@pytest.fixture
+def arm(context: SimContext) -> Iterator[IdealArm]:
+    device = IdealArm(IdealArmConfig(), name="arm", sim=context)
+    # Generous, so a loaded machine never lets the world expire a command mid-test.
+    device.command_timeout = 2.0
+    try:
+        yield device
+    finally:
+        device.close()
+
+
+def _velocity(*values: float) -> ArmCommand:
+    return ArmCommand(joint=JointCommand(time.monotonic(), np.array(values)))
+
+
+def _settled(arm: IdealArm, wait: float = 0.03) -> ArmState:
+    time.sleep(wait)
+    return arm.read()
+
+
+def test_arm_refuses_commands_outside_active(arm: IdealArm) -> None:
+    command = _velocity(0.1, 0, 0, 0, 0, 0)
+    with pytest.raises(LifecycleError, match="arm: read while unconfigured"):
+        arm.read()
+    with pytest.raises(LifecycleError, match="arm: write while unconfigured"):
+        arm.write(command)
+
+    arm.configure()
+    state = arm.read()  # configure reads, it never moves
+    np.testing.assert_allclose(state.q, Q0)
+    with pytest.raises(LifecycleError, match="arm: write while inactive, not active"):
+        arm.write(command)
+
+    arm.activate()
+    arm.deactivate()
+    with pytest.raises(LifecycleError, match="arm: write while inactive"):
+        arm.write(command)
+
+    arm.close()
+    with pytest.raises(LifecycleError, match="arm: write while closed"):
+        arm.write(command)
+    with pytest.raises(LifecycleError, match="arm: read while closed"):
+        arm.read()
+    # Nothing reached the world from any refused write.
+    world = arm.sim.get("world").world  # type: ignore[union-attr]
+    np.testing.assert_allclose(world.state().q, Q0)
+
+
+def test_activation_holds_the_measured_state_then_commands_move(arm: IdealArm) -> None:
+    arm.configure()
+    arm.activate()
+    assert arm.state is State.ACTIVE
+    first = arm.read()
+    np.testing.assert_allclose(first.q, Q0)
+    np.testing.assert_array_equal(first.dq, np.zeros(6))
+    later = _settled(arm)
+    np.testing.assert_allclose(later.q, Q0)
+    np.testing.assert_array_equal(later.dq, np.zeros(6))
+
+    sent = arm.write(_velocity(0.2, 0, 0, 0, -0.1, 0))
+    assert sent.joint is not None
+    np.testing.assert_allclose(sent.joint.values, [0.2, 0, 0, 0, -0.1, 0])
+    start = time.monotonic()
+    moving = _settled(arm, 0.05)
+    elapsed = time.monotonic() - start
+    np.testing.assert_allclose(moving.dq, [0.2, 0, 0, 0, -0.1, 0], atol=1e-9)
+    travelled = moving.q - Q0
+    assert 0.2 * 0.005 < travelled[0] <= 0.2 * (elapsed + 0.01)
+    assert travelled[4] == pytest.approx(-0.5 * travelled[0], rel=0.05)
+    np.testing.assert_allclose(travelled[[1, 2, 3, 5]], 0.0, atol=1e-12)
+
+
+def test_resumed_arm_does_not_replay_the_old_command(arm: IdealArm) -> None:
+    arm.configure()
+    arm.activate()
+    arm.write(_velocity(0, 0.3, 0, 0, 0, 0))
+    _settled(arm)
+    arm.deactivate()
+    stopped = _settled(arm)
+    np.testing.assert_array_equal(stopped.dq, np.zeros(6))
+    assert stopped.q[1] > Q0[1]
+
+    arm.activate()
+    resumed = _settled(arm)
+    np.testing.assert_array_equal(resumed.dq, np.zeros(6))
+    np.testing.assert_allclose(resumed.q, stopped.q)
+
+
+def test_stop_command_and_close_stop_the_world(arm: IdealArm, context: SimContext) -> None:
+    world = context.get("world").world  # type: ignore[attr-defined]
+    arm.configure()
+    arm.activate()
+    arm.write(
+        ArmCommand(
+            joint=JointCommand(time.monotonic(), np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.4])),
+            gripper=GripperCommand(time.monotonic(), -0.5),
+        )
+    )
+    _settled(arm)
+    sent = arm.write(ArmCommand.stop_now(time.monotonic(), 6, "test"))
+    assert sent.stop
+    assert sent.reasons == ["test"]
+    assert sent.joint is not None
+    np.testing.assert_array_equal(sent.joint.values, np.zeros(6))
+    assert sent.gripper is not None and sent.gripper.velocity == 0.0
+    still = _settled(arm)
+    np.testing.assert_array_equal(still.dq, np.zeros(6))
+    assert still.gripper is not None and still.gripper < 1.0
+
+    arm.write(_velocity(0, 0, 0, 0, 0, -0.4))
+    arm.close()
+    assert arm.state is State.CLOSED
+    time.sleep(0.03)
+    np.testing.assert_array_equal(world.state().dq, np.zeros(6))
