@@ -303,7 +303,6 @@ def _wrapper_cost_us(parts: _Parts) -> float:
 def _patched_classes(parts: _Parts) -> Iterator[None]:
     """Time the frame serialisation the runner does (class attributes, restored after)."""
     targets = [
-        (Frame, "command_json", "record: per-stage command snapshots"),
         (InterfaceSample, "to_json", "record: sample/state/command to_json"),
         (ArmState, "to_json", "record: sample/state/command to_json"),
         (ArmCommand, "to_json", "record: sample/state/command to_json"),
