@@ -15,6 +15,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
 from assistio import __version__, config, devices, logs, registry
 from assistio.errors import AssistioError, ConfigurationError
 from assistio.pipeline import check_chain
@@ -122,14 +124,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
     model: type[PluginConfig] = getattr(cls, "Config", PluginConfig)
     try:
         options = model.model_validate(raw)
-    except Exception as exc:
-        from pydantic import ValidationError
-
-        if isinstance(exc, ValidationError):
-            err = exc.errors()[0]
-            key = ".".join(str(p) for p in err["loc"])
-            raise ConfigurationError(f"sim {args.name}: {key}: {err['msg']}") from None
-        raise
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        key = ".".join(str(p) for p in err["loc"])
+        raise ConfigurationError(f"sim {args.name}: {key}: {err['msg']}") from None
     if not issubclass(cls, Simulator):
         raise ConfigurationError(f"{args.name} is not a simulator")
     context = SimContext(Path.cwd())

@@ -282,7 +282,7 @@ class Runner:
 
     def _show_status(self, elapsed: float, frame: Frame) -> None:
         timer = self.timer
-        stopped = self.safety._stopped_for
+        stopped = self.safety.stopped_for
         text = (
             f"{elapsed:7.1f} s  tick {timer.ticks}  jitter p50 {timer.jitter.percentile(50):.0f}"
             f" µs p99 {timer.jitter.percentile(99):.0f} µs  overruns {timer.overruns}  "

@@ -96,6 +96,11 @@ class SafetyStage:
         self._last_t: float | None = None
         self._stopped_for: str | None = None
 
+    @property
+    def stopped_for(self) -> str | None:
+        """The kind of the stop in force, or None while commands pass."""
+        return self._stopped_for
+
     def reset(self) -> None:
         """Start from rest: the first command after activation is acceleration-limited."""
         self._last_twist[:] = 0.0
