@@ -435,7 +435,7 @@ def test_demo_pipeline_loads_and_checks() -> None:
     assert pipeline.safety.workspace.min == (-0.9, -0.9, 0.05)
     assert pipeline.record.path == "demo.mcap"
     assert [(s.name, s.plugin) for s in pipeline.sims] == [("world", "world")]
-    assert pipeline.sims[0].options.q0 == [0.0, -1.2, 1.6, -1.97, -1.57, 0.0]
+    assert pipeline.sims[0].options.q0 == [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]
     report = check_chain(pipeline)
     assert report.stages == [("axes-to-twist", ("sample",), ("twist",))]
     assert report.commands == ("twist",)

@@ -227,6 +227,8 @@ def test_demo_records_the_configured_rate_for_ten_seconds(tmp_path: Path) -> Non
     assert 9.9 <= span <= 10.1
     assert abs(rate - 100.0) / 100.0 < 0.02
     assert len(first["state"]["q"]) == 6
+    world = first["annotations"]["sim.world"]
+    assert world["collision_events"] == 0 and world["min_distance"] > 0
     out = subprocess.run(
         [sys.executable, "-m", "assistio.cli", "inspect", str(log)],
         capture_output=True, text=True, check=True,

@@ -257,6 +257,10 @@ class Runner:
                 sim.check()
             monitor.raise_if_faulted()
             if recorder is not None:
+                for sim in sims:
+                    values = sim.annotations()
+                    if values:
+                        frame.annotations[f"sim.{sim.name}"] = values
                 recorder.write(
                     schemas.FRAME_TOPIC,
                     self._log_ns(t),

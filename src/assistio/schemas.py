@@ -57,7 +57,7 @@ FRAME_SCHEMA: dict[str, Any] = {
         "sent": {"type": "object", "description": "what the arm driver actually sent"},
         "annotations": {
             "type": "object",
-            "description": "per filter name, values it chose to record (mode, entropy, ...)",
+            "description": "per filter (and sim.NAME per simulator), values it chose to record",
         },
         "timing": {
             "type": "object",

@@ -65,6 +65,10 @@ class Simulator(Plugin):
     def check(self) -> None:
         """Raise if a thread of the simulator died; the runner polls this every tick."""
 
+    def annotations(self) -> dict[str, Any]:
+        """Values recorded with every frame (e.g. collision counts); empty by default."""
+        return {}
+
     def describe(self) -> str:
         """One line for `assistio sim`: where outside tools can connect."""
         return f"{self.name} running"

@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
+from typing import Any
 
 import numpy as np
 from pydantic import Field
@@ -314,6 +315,17 @@ class WorldSim(Simulator):
         if self._world is None:
             raise RuntimeError(f"simulator {self.name!r} is not started")
         return self._world
+
+    def annotations(self) -> dict[str, Any]:
+        """Collisions and clearance, so a pipeline log holds what the studies count."""
+        if self._world is None:
+            return {}
+        state = self._world.state()
+        return {
+            "collision_events": state.collision_events,
+            "in_contact": len(state.in_contact),
+            "min_distance": state.min_distance,
+        }
 
     def describe(self) -> str:
         cfg = self.settings
