@@ -24,6 +24,9 @@ class SimContext:
     def __init__(self, base_dir: Path | None = None) -> None:
         self.base_dir = base_dir or Path.cwd()
         self._running: dict[str, Simulator] = {}
+        #: What a person would see on screen (e.g. the mode display), posted by filters
+        #: through `StageContext.sim` and read by simulated operators.
+        self.display: dict[str, Any] = {}
 
     def add(self, name: str, simulator: Simulator) -> None:
         self._running[name] = simulator
