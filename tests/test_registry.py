@@ -225,8 +225,10 @@ def test_cli_lists_every_plugin_with_its_status(fake_plugins: FakePlugins) -> No
     assert err == ""
     rows = [line.split(None, 4) for line in out.splitlines()]
     assert rows[0] == ["NAME", "GROUP", "DISTRIBUTION", "VERSION", "STATUS"]
-    by_name = {row[0]: row for row in rows[1:]}
-    assert len(by_name) == len(rows) - 1
+    # Names are unique within a group (the Breeze driver and its emulator share one).
+    assert len({(row[0], row[1]) for row in rows[1:]}) == len(rows) - 1
+    by_name = {row[0]: row for row in rows[1:] if row[1] != "assistio.sims"}
+    by_name["world"] = next(row for row in rows[1:] if row[0] == "world")
     assert by_name["broken-arm"] == [
         "broken-arm", "assistio.arms", BROKEN_DIST, BROKEN_VERSION,
         f"error: ImportError: {BROKEN_REASON}",

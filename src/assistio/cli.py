@@ -17,8 +17,8 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from assistio import __version__, config, devices, logs, registry
-from assistio.errors import AssistioError, ConfigurationError
+from assistio import __version__, config, devices, hid, logs, registry
+from assistio.errors import AssistioError, ConfigurationError, DeviceNotFoundError
 from assistio.pipeline import check_chain
 from assistio.plugin import PluginConfig
 from assistio.runner import EXIT_ERROR, EXIT_SIGINT, EXIT_SIGTERM, Runner
@@ -51,6 +51,19 @@ def cmd_devices(args: argparse.Namespace) -> int:
     for name in devices.available():
         d = devices.load(name)
         print(f"  {d.name:<22} {d.kind:<10} {d.vendor} {d.model}")
+    backend = hid.HidapiBackend()
+    try:
+        found = hid.probe(backend)
+    except DeviceNotFoundError:
+        print("Connected HID devices: probing disabled (enable it with: pip install hidapi)")
+        return 0
+    print(f"Connected HID devices ({backend.module_name}):")
+    for result in found:
+        print(f"  {result.device:<22} {result.info.describe()}")
+        if not result.accessible:
+            print(f"    {hid.permission_hint(result.info)}".replace("\n", "\n    "))
+    if not found:
+        print("  none matching a device description")
     return 0
 
 

@@ -1,0 +1,95 @@
+"""`assistio-sims`: command-line tools of the simulators.
+
+Each subcommand is one `add_*` function that registers its parser and sets
+`run`; add new ones to `SUBCOMMANDS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
+
+
+def add_confusion(subparsers: Subparsers) -> None:
+    from assistio_sims.operators.sip_puff import Severity
+
+    parser = subparsers.add_parser(
+        "confusion",
+        help="standard sip/puff map against a simulated user's intent, per severity",
+        description="Confusion matrix of threshold-map actions against intended actions.",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="session and operator seed")
+    parser.add_argument("--seconds", type=float, default=300.0, help="session length (s)")
+    parser.add_argument(
+        "--severity",
+        nargs="+",
+        choices=[s.value for s in Severity],
+        default=[s.value for s in Severity],
+        help="severities to simulate (default: all)",
+    )
+    parser.set_defaults(run=run_confusion)
+
+
+def run_confusion(args: argparse.Namespace) -> int:
+    from assistio_sims.operators.confusion import report
+
+    print(report(args.severity, seed=args.seed, seconds=args.seconds))
+    return 0
+
+
+def add_reach(subparsers: Subparsers) -> None:
+    from assistio_sims.operators.sip_puff import Severity
+
+    parser = subparsers.add_parser(
+        "reach",
+        help="a simulated sip/puff user reaches goal poses through modal control",
+        description="Run the sip/puff reach pipeline until the user has reached (or timed "
+        "out on) every goal; print time and mode switches per goal. Exits 0 when the run "
+        "worked, even if goals timed out.",
+    )
+    parser.add_argument("pipeline", nargs="?", help="pipeline file (default: the shipped one)")
+    parser.add_argument("--severity", choices=[s.value for s in Severity], help="user profile")
+    parser.add_argument("--seed", type=int, help="operator seed")
+    parser.add_argument("--timeout", type=float, metavar="S", help="time allowed per goal (s)")
+    parser.add_argument("--record", metavar="PATH", help="record every frame to this MCAP file")
+    parser.set_defaults(run=run_reach)
+
+
+def run_reach(args: argparse.Namespace) -> int:
+    from assistio_sims import reach
+
+    return reach.main(
+        args.pipeline or reach.PIPELINE,
+        severity=args.severity,
+        seed=args.seed,
+        timeout=args.timeout,
+        record=args.record,
+    )
+
+
+SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
+    add_confusion,
+    add_reach,
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="assistio-sims", description=__doc__)
+    subparsers = parser.add_subparsers(dest="command", required=True)
+    for add in SUBCOMMANDS:
+        add(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    result: int = args.run(args)
+    return result
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
