@@ -173,6 +173,65 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_collect(args: argparse.Namespace) -> int:
+    """The data collection task with a real interface, on the terminal (paper III-D)."""
+    import secrets
+
+    from assistio.collection import CollectionTask, Recorder, TaskSettings
+    from assistio.collection.screen import AnsiScreen
+    from assistio.collection.session import channel_index, run
+    from assistio.filters.threshold_map import Thresholds
+    from assistio.interface import Interface
+
+    cls = registry.load("interface", args.interface)
+    if not (isinstance(cls, type) and issubclass(cls, Interface)):
+        raise ConfigurationError(f"{args.interface} is not an interface plugin")
+    model: type[PluginConfig] = getattr(cls, "Config", PluginConfig)
+    try:
+        options = model.model_validate(_parse_sets(args.set or []))
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        key = ".".join(str(p) for p in err["loc"])
+        raise ConfigurationError(f"interface {args.interface}: {key}: {err['msg']}") from None
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise ConfigurationError(f"{out} exists (use --force to overwrite)")
+    device = str(getattr(options, "device", args.interface))
+    seed = secrets.randbelow(2**31) if args.seed is None else args.seed
+    settings = TaskSettings(sets=args.sets, familiarisation_s=args.familiarisation)
+    task = CollectionTask(settings, seed=seed, thresholds=Thresholds.from_device(device))
+    recorder = Recorder()
+    interface: Interface = cls(options, name=registry.normalise(args.interface))
+    screen = AnsiScreen()
+    interrupted = False
+    try:
+        with interface:
+            channel = channel_index(interface, args.channel)
+            interface.activate()
+            run(interface, task, recorder, channel=channel, screen=screen)
+    except KeyboardInterrupt:
+        interrupted = True
+    except DeviceNotFoundError as exc:  # its hint spans lines; the session needs one
+        raise DeviceNotFoundError(" ".join(str(exc).split())) from None
+    finally:
+        screen.close()
+    meta = {
+        "format": "assistio.sip-puff-collection", "version": 1,
+        "rate_hz": int(settings.rate_hz), "device": device, "source": args.interface,
+        "severity": None, "seed": seed, "sets": settings.sets,
+    }  # fmt: skip
+    if interrupted and not args.keep_partial:
+        print("assistio: interrupted; nothing saved (--keep-partial keeps it)", file=sys.stderr)
+        return EXIT_SIGINT
+    if interrupted:
+        meta["partial"] = True
+    path = recorder.save(out, meta)
+    missed = sum(not r.completed for r in task.results)
+    print(f"{path}: {len(recorder)} samples, {recorder.arrays()['t'][-1]:.0f} s, "
+          f"{len(task.results) - missed} prompts done, {missed} missed")  # fmt: skip
+    return EXIT_SIGINT if interrupted else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="assistio", description="Drive robot arms from assistive interfaces, safely."
@@ -204,6 +263,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="one option (repeat)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("collect", help="record a sip/puff user model data set (collection task)")
+    p.add_argument("--interface", default="breeze", help="interface plugin (default: breeze)")
+    p.add_argument("--out", required=True, metavar="FILE", help="collection file to write (.npz)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="interface option (repeat)")
+    p.add_argument("--channel", default="pressure", help="normalised pressure channel")
+    p.add_argument("--familiarisation", type=float, default=60.0, metavar="S",
+                   help="practice with pressure feedback first (s, 0: none)")  # fmt: skip
+    p.add_argument("--sets", type=int, default=32, help="prompt sets of three (default: 32)")
+    p.add_argument("--seed", type=int, help="prompt schedule seed (default: random)")
+    p.add_argument("--keep-partial", action="store_true", help="save an interrupted session")
+    p.add_argument("--force", action="store_true", help="overwrite FILE")
+    p.set_defaults(func=cmd_collect)
 
     p = sub.add_parser("inspect", help="summarise an MCAP log: channels, counts, rates")
     p.add_argument("log")

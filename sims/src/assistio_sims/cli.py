@@ -71,9 +71,41 @@ def run_reach(args: argparse.Namespace) -> int:
     )
 
 
+def add_collect(subparsers: Subparsers) -> None:
+    from assistio_sims.operators.sip_puff import Severity
+
+    parser = subparsers.add_parser(
+        "collect",
+        help="a simulated sip/puff user does the data collection task (accelerated time)",
+        description="The collection task of `assistio collect`, done by a simulated person "
+        "in accelerated time; writes the same collection file.",
+    )
+    parser.add_argument("--severity", choices=[s.value for s in Severity], default="moderate")
+    parser.add_argument("--seed", type=int, default=0, help="the simulated person")
+    parser.add_argument("--session", type=int, default=0, help="which session of that person")
+    parser.add_argument("--familiarisation", type=float, default=30.0, metavar="S",
+                        help="practice before collection (s)")  # fmt: skip
+    parser.add_argument("--out", required=True, metavar="FILE", help="collection file (.npz)")
+    parser.set_defaults(run=run_collect)
+
+
+def run_collect(args: argparse.Namespace) -> int:
+    from assistio.collection import TaskSettings
+    from assistio_sims.operators.collection_user import collect, meta
+
+    settings = TaskSettings(familiarisation_s=args.familiarisation)
+    recorder, task = collect(args.severity, args.seed, session=args.session, settings=settings)
+    path = recorder.save(args.out, meta(args.severity, args.seed, args.session, settings))
+    missed = sum(not r.completed for r in task.results)
+    print(f"{path}: {len(recorder)} samples, {len(recorder) / settings.rate_hz:.0f} s simulated, "
+          f"{len(task.results) - missed} prompts done, {missed} missed")  # fmt: skip
+    return 0
+
+
 SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     add_confusion,
     add_reach,
+    add_collect,
 ]
 
 

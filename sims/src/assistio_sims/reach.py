@@ -68,7 +68,7 @@ def load(
     if not overrides:
         return cfg
     raw: dict[str, Any] = tomllib.loads(path.read_text(encoding="utf-8"))
-    raw["sim"][stage.name].update(overrides)
+    raw["sim"][stage.table.removeprefix("sim.")].update(overrides)
     return config.build(raw, path)
 
 
@@ -77,7 +77,7 @@ def user_stage(cfg: PipelineConfig) -> StageConfig:
     users = [s for s in cfg.sims if issubclass(s.cls, SipPuffUser)]
     if len(users) != 1:
         raise ConfigurationError(
-            f"{cfg.path}: needs exactly one [sim] table with plugin = \"sip-puff-user\", "
+            f'{cfg.path}: needs exactly one [sim] table with plugin = "sip-puff-user", '
             f"found {len(users)}"
         )
     return users[0]

@@ -112,9 +112,11 @@ class ModalPolicy:
 
     @property
     def reached(self) -> bool:
+        """Every dimension was within tolerance when the person last looked."""
         return self.phase is Phase.DONE
 
     def error(self, position: Vector, rotation: Vector) -> Vector:
+        """What is left to go to the current goal (see `pose_error`)."""
         assert self.goal is not None
         return pose_error(self.goal, position, rotation)
 

@@ -173,7 +173,7 @@ class SipPuffUser(Simulator):
             with self._lock:
                 self._intent = self._decide(t)
                 return self.operator.step(self._intent) * self.full_scale_pa
-        except BaseException as exc:
+        except Exception as exc:  # the emulator's thread ends; check() tells the runner
             self._error = exc
             raise
 

@@ -1,0 +1,104 @@
+"""`interface-aware-map`: the learned user model corrects the measured action (Algorithm 1).
+
+From the last 10 pressure samples (120 Hz) and the action this filter executed last, the
+user model infers the intended action and its normalised entropy H. When H < ε the
+inferred action is commanded, otherwise the measured one from the upstream
+`threshold-map`; a measured null always passes (see `usermodel.runtime.assist`).
+Inference is numpy (`usermodel.runtime`): torch is needed only to train.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+from pydantic import Field
+
+from assistio.errors import ConfigurationError
+from assistio.filter import Filter, StageContext
+from assistio.frame import Frame
+from assistio.messages import InterfaceAction
+from assistio.plugin import PluginConfig
+from assistio.usermodel.dataset import ACTIONS, NULL
+from assistio.usermodel.runtime import Stream, UserModel, assist
+
+
+class InterfaceAwareMapConfig(PluginConfig):
+    #: The model file from `assistio train`: absolute, or relative to the pipeline file.
+    model: str
+    #: The interface channel holding the normalised pressure: its name or its index.
+    channel: str | int = "pressure"
+    #: Entropy threshold; default: the ε the model was trained for.
+    epsilon: Annotated[float, Field(gt=0, le=1)] | None = None
+
+
+class InterfaceAwareMap(Filter):
+    """Replaces the measured sip/puff action by the inferred one when the model is sure."""
+
+    Config = InterfaceAwareMapConfig
+    reads = ("sample", "action")
+    writes = ("action",)
+
+    def __init__(self, config: InterfaceAwareMapConfig, *, name: str) -> None:
+        super().__init__(config, name=name)
+        self._model: UserModel | None = None
+        self._stream: Stream | None = None
+        self._index = 0
+        self.epsilon = 0.0
+        self.reset()
+
+    def setup(self, context: StageContext) -> None:
+        config: InterfaceAwareMapConfig = self.config  # type: ignore[assignment]
+        path = context.sim.resolve(config.model) if context.sim else Path(config.model)
+        self._model = UserModel.load(path)
+        self._stream = self._model.stream()
+        self.epsilon = config.epsilon if config.epsilon is not None else self._model.epsilon
+        self._index = _channel_index(self.name, config.channel, context)
+
+    def reset(self) -> None:
+        if self._stream is not None:
+            self._stream.reset()
+        self._seq: int | None = None
+        self._executed = NULL
+        self._p: np.ndarray | None = None
+
+    def step(self, frame: Frame) -> None:
+        if self._stream is None:
+            raise ConfigurationError(f"{self.name}: step() before setup()")
+        sample, measured = frame.sample, frame.action
+        if sample is not None and (self._seq is None or sample.seq > self._seq):
+            self._seq = sample.seq
+            pressure = float(sample.channels[self._index])
+            self._p = self._stream.push(pressure, self._executed)
+        if measured is None:
+            return
+        m = ACTIONS.index(str(measured.label))
+        if self._p is None:  # the first window is not full yet
+            self._executed = m
+            frame.annotate(self.name, measured=ACTIONS[m], inferred=None, H=None, replaced=False)
+            return
+        decision = assist(self._p, m, self.epsilon)
+        self._executed = int(decision.executed[0])
+        if decision.replaced[0]:
+            frame.action = InterfaceAction(measured.t, ACTIONS[self._executed])
+        frame.annotate(
+            self.name,
+            measured=ACTIONS[m],
+            inferred=ACTIONS[int(decision.inferred[0])],
+            H=float(decision.entropy[0]),
+            replaced=bool(decision.replaced[0]),
+        )
+
+
+def _channel_index(name: str, channel: str | int, context: StageContext) -> int:
+    channels = tuple(context.interface.info.channels)  # type: ignore[attr-defined]
+    if isinstance(channel, int):
+        if not 0 <= channel < len(channels):
+            raise ConfigurationError(f"{name}: channel {channel} out of range")
+        return channel
+    if channel not in channels:
+        raise ConfigurationError(
+            f"{name}: the interface has no channel {channel!r} (it has: {', '.join(channels)})"
+        )
+    return channels.index(channel)

@@ -1,0 +1,147 @@
+"""User model files: safetensors weights with the JSON description in the header.
+
+One file holds both, so weights never travel without the input specification they were
+trained for. safetensors stores raw arrays and a JSON header only: nothing is unpickled,
+and a file of another version, input shape or action order is refused before use.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from safetensors import SafetensorError, safe_open
+from safetensors.numpy import load_file, save_file
+
+from assistio.errors import AssistioError
+from assistio.usermodel.dataset import ACTION_SCALE, ACTIONS, FEATURES, OUTPUTS, RATE_HZ, WINDOW
+
+FORMAT = "assistio.interface-aware-model"
+VERSION = 1
+_HEADER_KEY = "assistio"
+
+Tensors = dict[str, npt.NDArray[np.float32]]
+
+
+class ModelFileError(AssistioError):
+    """A model file is missing, malformed, or made for other inputs or another version."""
+
+
+@dataclass(frozen=True)
+class ModelFile:
+    """Weights by their torch names (``gru.weight_ih_l0``, ``head.bias``, ...) and metadata."""
+
+    tensors: Tensors
+    meta: dict[str, Any]
+
+    @property
+    def hidden(self) -> int:
+        return int(self.meta["architecture"]["hidden"])
+
+    @property
+    def layers(self) -> int:
+        return int(self.meta["architecture"]["layers"])
+
+    @property
+    def epsilon(self) -> float:
+        return float(self.meta["thresholds"]["epsilon"])
+
+
+def describe(
+    *, hidden: int, layers: int, dropout: float, epsilon: float, training: dict[str, Any]
+) -> dict[str, Any]:
+    """The metadata of a model file for the current input specification."""
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "input": {
+            "window": WINDOW,
+            "features": FEATURES,
+            "rate_hz": RATE_HZ,
+            "pressure": "normalised, sip positive, puff negative",
+            "actions": list(ACTIONS),
+            "action_scale": ACTION_SCALE,
+        },
+        "outputs": list(OUTPUTS),
+        "architecture": {"kind": "gru", "hidden": hidden, "layers": layers, "dropout": dropout},
+        "thresholds": {"epsilon": epsilon},
+        "training": training,
+    }
+
+
+def save(path: str | Path, model: ModelFile) -> Path:
+    """Write the model; it is checked first, so what is saved can be loaded."""
+    path = Path(path)
+    _check(path, model)
+    tensors = {k: np.ascontiguousarray(v, np.float32) for k, v in model.tensors.items()}
+    save_file(tensors, str(path), metadata={_HEADER_KEY: json.dumps(model.meta)})
+    return path
+
+
+def load(path: str | Path) -> ModelFile:
+    """Read and check a model file; errors are one line naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"{path}: no such model file")
+    try:
+        tensors = load_file(str(path))
+        with safe_open(str(path), framework="numpy") as file:
+            raw = (file.metadata() or {}).get(_HEADER_KEY)
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise ModelFileError(f"{path}: not a safetensors model file ({exc})") from None
+    if raw is None:
+        raise ModelFileError(f"{path}: no assistio metadata in the file header")
+    try:
+        meta = json.loads(raw)
+    except json.JSONDecodeError as exc:
+        raise ModelFileError(f"{path}: metadata is not JSON ({exc.msg})") from None
+    model = ModelFile(tensors, meta)
+    _check(path, model)
+    return model
+
+
+def _check(path: Path, model: ModelFile) -> None:
+    meta = model.meta
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise ModelFileError(f"{path}: not an interface-aware model (format is not {FORMAT!r})")
+    if meta.get("version") != VERSION:
+        raise ModelFileError(
+            f"{path}: model version {meta.get('version')!r} is not supported "
+            f"(this assistio reads version {VERSION}); retrain it with `assistio train`"
+        )
+    expected = describe(hidden=0, layers=0, dropout=0.0, epsilon=0.0, training={})
+    for key in ("input", "outputs"):
+        if meta.get(key) != expected[key]:
+            raise ModelFileError(
+                f"{path}: the model was made for {key} {json.dumps(meta.get(key))}, "
+                f"this assistio feeds {json.dumps(expected[key])}"
+            )
+    try:
+        hidden, layers, epsilon = model.hidden, model.layers, model.epsilon
+    except (KeyError, TypeError, ValueError):
+        raise ModelFileError(f"{path}: architecture or thresholds missing in metadata") from None
+    if not 0 < epsilon <= 1:
+        raise ModelFileError(f"{path}: epsilon {epsilon} outside (0, 1]")
+    shapes = expected_shapes(hidden, layers)
+    got = {k: tuple(v.shape) for k, v in model.tensors.items()}
+    if got != shapes:
+        wrong = sorted(set(shapes.items()) ^ set(got.items()))
+        raise ModelFileError(f"{path}: tensors do not match the architecture ({wrong[0]} ...)")
+
+
+def expected_shapes(hidden: int, layers: int) -> dict[str, tuple[int, ...]]:
+    """The torch state-dict names and shapes of an IntentGRU."""
+    shapes: dict[str, tuple[int, ...]] = {}
+    for layer in range(layers):
+        width = FEATURES if layer == 0 else hidden
+        shapes[f"gru.weight_ih_l{layer}"] = (3 * hidden, width)
+        shapes[f"gru.weight_hh_l{layer}"] = (3 * hidden, hidden)
+        shapes[f"gru.bias_ih_l{layer}"] = (3 * hidden,)
+        shapes[f"gru.bias_hh_l{layer}"] = (3 * hidden,)
+    shapes["head.weight"] = (len(OUTPUTS), hidden)
+    shapes["head.bias"] = (len(OUTPUTS),)
+    return shapes

@@ -1,0 +1,296 @@
+"""Run-time inference of the user model in numpy: no torch at run time.
+
+The GRU follows torch.nn.GRU exactly: r = σ(W_ir x + b_ir + W_hr h + b_hr),
+z = σ(W_iz x + b_iz + W_hz h + b_hz), n = tanh(W_in x + b_in + r ⊙ (W_hn h + b_hn)),
+h' = (1 − z) ⊙ n + z ⊙ h. For speed each layer is one matmul per time step: the weights
+of all gates and both biases are packed into one matrix that multiplies
+[layer input, 1, h], with σ(a) = (1 + tanh(a/2))/2 folded in as factors of ½.
+
+`Stream` serves the filter: it keeps one GRU run per window start (ten in flight) and
+advances them all with each new sample, so a step costs 3 batched cells instead of a
+30-cell recurrence, while every result is still that of the 10-sample window alone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from assistio.usermodel import modelfile
+from assistio.usermodel.dataset import (
+    ACTION_SCALE,
+    FEATURES,
+    FROM_OUTPUT,
+    NULL,
+    OUTPUTS,
+    WINDOW,
+    Windows,
+)
+
+DTYPE = np.float32
+Array = npt.NDArray[np.floating[Any]]
+
+
+def normalised_entropy(p: Array) -> Array:
+    """Entropy of each row of p divided by log(K): the paper's H, in [0, 1]."""
+    p = np.asarray(p, np.float64)
+    return -(p * np.log(np.clip(p, 1e-12, None))).sum(-1) / math.log(p.shape[-1])
+
+
+@dataclass(frozen=True)
+class Decision:
+    """Algorithm 1 for each row: the inferred action, its H, what is executed, and whether."""
+
+    inferred: npt.NDArray[np.int64]  # ACTIONS index
+    entropy: npt.NDArray[np.float64]
+    executed: npt.NDArray[np.int64]  # ACTIONS index
+    replaced: npt.NDArray[np.bool_]
+
+
+def assist(probabilities: Array, measured: npt.ArrayLike, epsilon: float) -> Decision:
+    """Command the inferred action where H < ε, else the measured one (Algorithm 1).
+
+    A measured null is never replaced: the model has no null output (it learned only which
+    action a non-null signal means), so it may correct an action but never create one
+    while the person is at rest.
+    """
+    p = np.atleast_2d(probabilities)
+    measured = np.asarray(measured, np.int64).reshape(len(p))
+    inferred = FROM_OUTPUT[np.argmax(p, axis=-1)]
+    entropy = normalised_entropy(p)
+    replaced = (entropy < epsilon) & (measured != NULL)
+    return Decision(inferred, entropy, np.where(replaced, inferred, measured), replaced)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where things sit in a row of the state buffer: [x, 1, h0, 1, h1, 1, h2]."""
+
+    hidden: int
+    layers: int
+
+    @property
+    def slot(self) -> int:
+        return max(FEATURES, self.hidden)
+
+    @property
+    def width(self) -> int:
+        return self.layers * (self.slot + 1) + self.slot
+
+    def start(self, layer: int) -> int:
+        """First column of layer's input [input, 1, own h]."""
+        return layer * (self.slot + 1)
+
+    def hidden_start(self, layer: int) -> int:
+        return (layer + 1) * (self.slot + 1)
+
+
+def _pack(w_ih: Array, w_hh: Array, b_ih: Array, b_hh: Array, layout: _Layout) -> Array:
+    """One (2·slot + 1, 4H) matrix: columns [½(r, z) preact | n input + ½·r part | ½·r part]."""
+    h, slot = layout.hidden, layout.slot
+    g = np.zeros((2 * slot + 1, 4 * h), np.float64)
+    w_ih, w_hh = np.asarray(w_ih, np.float64), np.asarray(w_hh, np.float64)
+    b_ih, b_hh = np.asarray(b_ih, np.float64), np.asarray(b_hh, np.float64)
+    x_rows, one, h_rows = slice(0, w_ih.shape[1]), slot, slice(slot + 1, slot + 1 + h)
+    g[x_rows, : 2 * h] = 0.5 * w_ih[: 2 * h].T
+    g[one, : 2 * h] = 0.5 * (b_ih[: 2 * h] + b_hh[: 2 * h])
+    g[h_rows, : 2 * h] = 0.5 * w_hh[: 2 * h].T
+    g[x_rows, 2 * h : 3 * h] = w_ih[2 * h :].T
+    g[one, 2 * h : 3 * h] = b_ih[2 * h :] + 0.5 * b_hh[2 * h :]
+    g[h_rows, 2 * h : 3 * h] = 0.5 * w_hh[2 * h :].T
+    g[one, 3 * h :] = 0.5 * b_hh[2 * h :]
+    g[h_rows, 3 * h :] = 0.5 * w_hh[2 * h :].T
+    return g.astype(DTYPE)
+
+
+class UserModel:
+    """A loaded user model: batched window inference and a streaming engine for the filter."""
+
+    def __init__(self, model: modelfile.ModelFile) -> None:
+        self.meta = model.meta
+        self.epsilon = model.epsilon
+        self.layout = _Layout(model.hidden, model.layers)
+        t = model.tensors
+        self._gates = [
+            _pack(t[f"gru.weight_ih_l{k}"], t[f"gru.weight_hh_l{k}"], t[f"gru.bias_ih_l{k}"],
+                  t[f"gru.bias_hh_l{k}"], self.layout)
+            for k in range(self.layout.layers)
+        ]  # fmt: skip
+        self._head_w = np.ascontiguousarray(t["head.weight"].T, DTYPE)
+        self._head_b = np.asarray(t["head.bias"], DTYPE)
+
+    @classmethod
+    def load(cls, path: str | Path) -> UserModel:
+        return cls(modelfile.load(path))
+
+    def predict(self, pressure: Array, previous: npt.ArrayLike, chunk: int = 4096) -> Array:
+        """Probabilities (M, 4) over `OUTPUTS` for windows (M, 10) and previous actions (M,)."""
+        pressure = np.asarray(pressure, DTYPE).reshape(-1, WINDOW)
+        previous = np.broadcast_to(np.asarray(previous, np.int64), (len(pressure),))
+        out = np.empty((len(pressure), len(OUTPUTS)), np.float64)
+        for lo in range(0, len(pressure), chunk):
+            rows = slice(lo, lo + chunk)
+            engine = _Engine(self, len(pressure[rows]))
+            engine.set_previous(previous[rows])
+            for step in range(WINDOW):
+                engine.advance(pressure[rows, step])
+            out[rows] = engine.probabilities(slice(None))
+        return out
+
+    def stream(self) -> Stream:
+        return Stream(self)
+
+
+class _Engine:
+    """Preallocated buffers for `rows` GRU runs advanced in lockstep."""
+
+    def __init__(self, model: UserModel, rows: int) -> None:
+        self.model = model
+        lay = model.layout
+        self.state = np.zeros((rows, lay.width), DTYPE)
+        self._ones = [lay.start(k) + lay.slot for k in range(lay.layers)]
+        self.state[:, self._ones] = 1.0
+        h, span = lay.hidden, 2 * lay.slot + 1
+        self._inputs = [self.state[:, lay.start(k) : lay.start(k) + span] for k in range(lay.layers)]
+        self._hidden = [
+            self.state[:, lay.hidden_start(k) : lay.hidden_start(k) + h] for k in range(lay.layers)
+        ]
+        self._out = np.empty((rows, 4 * h), DTYPE)
+        self._rz = self._out[:, : 2 * h]
+        self._tr, self._tz = self._out[:, :h], self._out[:, h : 2 * h]
+        self._c, self._q = self._out[:, 2 * h : 3 * h], self._out[:, 3 * h :]
+        self._n = np.empty((rows, h), DTYPE)
+        self._d = np.empty((rows, h), DTYPE)
+
+    def set_previous(self, previous: npt.ArrayLike) -> None:
+        """Tile the previous action (ACTIONS index, one or one per row) on every input."""
+        self.state[:, 1 : FEATURES] = 0.0
+        rows = np.arange(len(self.state))
+        self.state[rows, 1 + np.asarray(previous, np.int64)] = ACTION_SCALE
+
+    def clear(self, row: int) -> None:
+        """Start run `row` afresh (h = 0 in every layer)."""
+        self.state[row, self.model.layout.hidden_start(0) :] = 0.0
+        self.state[row, self._ones[1:]] = 1.0
+
+    def advance(self, pressure: float | Array) -> None:
+        """One time step of every run, through all layers, with this pressure sample."""
+        self.state[:, 0] = pressure
+        out, n, d = self._out, self._n, self._d
+        for gates, u, h in zip(self.model._gates, self._inputs, self._hidden, strict=True):
+            np.matmul(u, gates, out=out)
+            np.tanh(self._rz, out=self._rz)  # tanh(a/2): σ(a) = (1 + tanh(a/2)) / 2
+            np.multiply(self._tr, self._q, out=n)
+            n += self._c
+            np.tanh(n, out=n)
+            np.subtract(h, n, out=d)  # h' = n + z(h - n) = ((h + n) + tanh(a_z/2)(h - n)) / 2
+            d *= self._tz
+            h += n
+            h += d
+            h *= 0.5
+
+    def probabilities(self, rows: slice) -> Array:
+        logits = self._hidden[-1][rows] @ self.model._head_w + self.model._head_b
+        logits = np.asarray(logits, np.float64)
+        e = np.exp(logits - logits.max(axis=-1, keepdims=True))
+        return e / e.sum(axis=-1, keepdims=True)
+
+
+class Stream:
+    """Inference on a live 120 Hz stream: push each sample with the previous executed action.
+
+    Ten GRU runs are in flight, one per window start; each new sample advances all of them
+    and completes the oldest. They were fed the previous action of the last push, so when
+    it changes they are rebuilt from the stored samples (a full window's work, but only
+    when the executed action changes). Results are those of `UserModel.predict`.
+    """
+
+    def __init__(self, model: UserModel) -> None:
+        self.model = model
+        self._engine = _Engine(model, WINDOW)
+        self._recent = np.zeros(WINDOW, DTYPE)  # ring of the last samples, by count
+        self.reset()
+
+    def reset(self) -> None:
+        self._count = 0
+        self._previous = -1
+
+    @property
+    def ready(self) -> bool:
+        """True once a whole window has been pushed."""
+        return self._count >= WINDOW
+
+    def window(self) -> Array:
+        """The last `WINDOW` samples, oldest first."""
+        k = self._count
+        return self._recent[(np.arange(k - WINDOW, k)) % WINDOW]
+
+    def push(self, pressure: float, previous: int) -> Array | None:
+        """Add a sample; p (4,) of the window ending at it, or None until the window fills."""
+        if previous != self._previous:
+            self._rebuild(previous)
+        self._step(pressure)
+        if self._count < WINDOW:
+            return None
+        done = self._count % WINDOW  # the run that started WINDOW samples ago
+        return self._engine.probabilities(slice(done, done + 1))[0]
+
+    def _step(self, pressure: float) -> None:
+        k = self._count
+        self._engine.clear(k % WINDOW)
+        self._engine.advance(pressure)
+        self._recent[k % WINDOW] = pressure
+        self._count = k + 1
+
+    def _rebuild(self, previous: int) -> None:
+        self._previous = previous
+        self._engine.set_previous(previous)
+        k = self._count
+        replay = [float(self._recent[i % WINDOW]) for i in range(max(0, k - WINDOW + 1), k)]
+        self._count = max(0, k - WINDOW + 1)
+        for pressure in replay:
+            self._step(pressure)
+
+
+@dataclass(frozen=True)
+class Scores:
+    """How a model does on non-null windows, given the intended previous action (Fig. 7).
+
+    Fractions of windows: `correct_confident` and `wrong_confident` are the paper's A_w and
+    P (H < ε); `ia_map` is the accuracy of Algorithm 1's output, `standard` the map's.
+    """
+
+    windows: int
+    accuracy: float
+    correct_confident: float
+    wrong_confident: float
+    ia_map: float
+    standard: float
+
+
+def score(model: UserModel, windows: Windows, epsilon: float | None = None) -> Scores:
+    """Scores of `model` on the non-null windows (the paper's offline evaluation)."""
+    windows = windows.non_null()
+    if len(windows) == 0:
+        return Scores(0, *(float("nan"),) * 5)
+    decision = assist(
+        model.predict(windows.pressure, windows.previous),
+        windows.measured,
+        model.epsilon if epsilon is None else epsilon,
+    )
+    target = windows.target.astype(np.int64)
+    correct = decision.inferred == target
+    confident = decision.entropy < (model.epsilon if epsilon is None else epsilon)
+    return Scores(
+        windows=len(windows),
+        accuracy=float(correct.mean()),
+        correct_confident=float((correct & confident).mean()),
+        wrong_confident=float((~correct & confident).mean()),
+        ia_map=float((decision.executed == target).mean()),
+        standard=float((windows.measured == target).mean()),
+    )

@@ -1,0 +1,212 @@
+"""Train a user model from a collection (paper Table I); needs torch (`assistio[train]`).
+
+Seeded and deterministic: the seed drives the split-independent parts (previous-action
+swaps, upsampling noise, weight init, batch order, dropout), torch runs deterministic
+algorithms on a fixed number of threads, so one seed on one machine gives one model.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from assistio.usermodel import modelfile
+from assistio.usermodel.dataset import (
+    Collection,
+    TrainingArrays,
+    Windows,
+    build_windows,
+    split_by_time,
+    training_arrays,
+)
+from assistio.usermodel.model import IntentGRU, interface_aware_loss
+from assistio.usermodel.runtime import Scores, UserModel, score
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Architecture and hyperparameters; the defaults are the paper's Table I."""
+
+    hidden: int = 60
+    layers: int = 3
+    dropout: float = 0.2
+    lr: float = 1e-4
+    weight_decay: float = 5e-4
+    alpha: float = 1.0
+    beta: float = 2.0
+    epsilon: float = 0.1
+    #: Width of the soft confidence step at ε (see model.interface_aware_loss).
+    tau: float = 0.02
+    lr_factor: float = 0.8
+    lr_patience: int = 2
+    epochs: int = 40
+    batch_size: int = 64
+    #: Early stopping: epochs without a better validation loss.
+    patience: int = 6
+    #: Share of the collection held out for testing (the paper's 20 %), then the share of
+    #: the rest used for validation; both split by time.
+    holdout: float = 0.2
+    validation: float = 0.15
+    measured_previous: float = 0.5
+    noise: float = 0.01
+    seed: int = 0
+    threads: int = 2
+
+
+@dataclass(frozen=True)
+class Progress:
+    epoch: int
+    epochs: int
+    train_loss: float
+    validation_loss: float
+    best: bool
+
+
+@dataclass(frozen=True)
+class TrainingResult:
+    model: modelfile.ModelFile
+    validation: Scores
+    test: Scores | None
+    epochs: int
+    seconds: float
+
+
+@contextmanager
+def _deterministic(seed: int, threads: int) -> Iterator[None]:
+    threads_before = torch.get_num_threads()
+    deterministic_before = torch.are_deterministic_algorithms_enabled()
+    torch.manual_seed(seed)
+    torch.set_num_threads(threads)
+    torch.use_deterministic_algorithms(True)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(deterministic_before)
+        torch.set_num_threads(threads_before)
+
+
+def split(collection: Collection, config: TrainingConfig) -> tuple[Windows, Windows, Windows]:
+    """Training, validation and test windows, in time order, none sharing a sample."""
+    windows = build_windows(collection)
+    if config.holdout > 0:
+        rest, test = split_by_time(windows, 1.0 - config.holdout)
+    else:
+        rest, test = windows, windows.select(np.zeros(len(windows), bool))
+    fit, validation = split_by_time(rest, 1.0 - config.validation)
+    return fit, validation, test
+
+
+def train(
+    collection: Collection,
+    config: TrainingConfig = TrainingConfig(),  # noqa: B008 - frozen, shared safely
+    progress: Callable[[Progress], None] | None = None,
+) -> TrainingResult:
+    """Fit an IntentGRU on the collection; the best validation epoch is kept."""
+    started = time.perf_counter()
+    fit, validation, test = split(collection, config)
+    if len(fit.non_null()) == 0 or len(validation.non_null()) == 0:
+        raise ValueError("the collection has too few prompted samples to train on")
+    with _deterministic(config.seed, config.threads):
+        net, epochs = _fit(fit, validation, config, progress)
+    tensors = {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}
+    meta = modelfile.describe(
+        hidden=config.hidden, layers=config.layers, dropout=config.dropout,
+        epsilon=config.epsilon, training={},
+    )  # fmt: skip
+    runtime = UserModel(modelfile.ModelFile(tensors, meta))
+    val_scores = score(runtime, validation)
+    test_scores = score(runtime, test) if len(test.non_null()) else None
+    seconds = time.perf_counter() - started
+    meta["training"] = {
+        "config": asdict(config),
+        "epochs": epochs,
+        "seconds": round(seconds, 2),
+        "windows": {"train": len(fit), "validation": len(validation), "test": len(test)},
+        "validation": asdict(val_scores),
+        "test": asdict(test_scores) if test_scores else None,
+        "collection": {k: collection.meta.get(k) for k in ("source", "severity", "seed")},
+    }
+    return TrainingResult(
+        modelfile.ModelFile(tensors, meta), val_scores, test_scores, epochs, seconds
+    )
+
+
+def _fit(
+    fit: Windows,
+    validation: Windows,
+    config: TrainingConfig,
+    progress: Callable[[Progress], None] | None,
+) -> tuple[IntentGRU, int]:
+    train_set = _tensors(training_arrays(
+        fit, seed=config.seed, measured_previous=config.measured_previous, noise=config.noise
+    ))  # fmt: skip
+    val_set = _tensors(training_arrays(
+        validation, seed=config.seed + 1, measured_previous=config.measured_previous,
+        balance=False,
+    ))  # fmt: skip
+    net = IntentGRU(config.hidden, config.layers, config.dropout)
+    optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        optimiser, factor=config.lr_factor, patience=config.lr_patience
+    )
+    order = torch.Generator().manual_seed(config.seed)
+    best, best_state, stale, epoch = float("inf"), copy.deepcopy(net.state_dict()), 0, 0
+    for epoch in range(1, config.epochs + 1):
+        train_loss = _epoch(net, optimiser, train_set, config, order)
+        val_loss = _validation_loss(net, val_set, config)
+        scheduler.step(val_loss)
+        improved = val_loss < best
+        if improved:
+            best, best_state, stale = val_loss, copy.deepcopy(net.state_dict()), 0
+        else:
+            stale += 1
+        if progress is not None:
+            progress(Progress(epoch, config.epochs, train_loss, val_loss, improved))
+        if stale >= config.patience:
+            break
+    net.load_state_dict(best_state)
+    return net.eval(), epoch
+
+
+def _tensors(arrays: TrainingArrays) -> tuple[torch.Tensor, torch.Tensor]:
+    return torch.from_numpy(arrays.x), torch.from_numpy(arrays.y)
+
+
+def _loss(net: IntentGRU, x: torch.Tensor, y: torch.Tensor, config: TrainingConfig) -> Any:
+    return interface_aware_loss(
+        net(x), y, alpha=config.alpha, beta=config.beta, epsilon=config.epsilon, tau=config.tau
+    ).total
+
+
+def _epoch(
+    net: IntentGRU,
+    optimiser: torch.optim.Optimizer,
+    data: tuple[torch.Tensor, torch.Tensor],
+    config: TrainingConfig,
+    order: torch.Generator,
+) -> float:
+    net.train()
+    x, y = data
+    total = 0.0
+    for batch in torch.randperm(len(y), generator=order).split(config.batch_size):
+        optimiser.zero_grad()
+        loss = _loss(net, x[batch], y[batch], config)
+        loss.backward()
+        optimiser.step()
+        total += float(loss.detach()) * len(batch)
+    return total / len(y)
+
+
+def _validation_loss(
+    net: IntentGRU, data: tuple[torch.Tensor, torch.Tensor], config: TrainingConfig
+) -> float:
+    net.eval()
+    with torch.no_grad():
+        return float(_loss(net, *data, config))
