@@ -255,8 +255,9 @@ def test_a_session_records_at_the_task_rate_with_prompt_labels() -> None:
 def test_a_session_stops_when_the_device_goes_silent() -> None:
     clock = FakeClock()
     task = CollectionTask(QUICK, seed=0)
-    with ClockedInterface(clock, level=0.0, dies_at=2.0) as interface, pytest.raises(
-        DeviceFault, match="no samples"
+    with (
+        ClockedInterface(clock, level=0.0, dies_at=2.0) as interface,
+        pytest.raises(DeviceFault, match="no samples"),
     ):
         run(interface, task, Recorder(), channel=0, clock=clock)
     assert 2.9 < clock.t - 100.0 < 3.2

@@ -101,8 +101,8 @@ BAD = [
     ),
     Bad(
         "unknown-plugin-known-distribution",
-        INTERFACE + TWIST + '[arm]\nplugin = "ur5e"\n',
-        ("[arm] plugin:", "'ur5e'", "ideal-arm", "install it with: pip install assistio-ur"),
+        INTERFACE + TWIST + '[arm]\nplugin = "lwr4"\n',
+        ("[arm] plugin:", "'lwr4'", "ideal-arm", "install it with: pip install assistio-kuka"),
     ),
     Bad(
         "unknown-plugin-generic",
@@ -281,11 +281,11 @@ def fixtures_on_path(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _skip_if_installed(case: Bad) -> None:
-    """The 'known distribution' hint case only holds while assistio-ur is not installed."""
+    """The 'known distribution' hint case only holds while assistio-kuka is not installed."""
     if case.id == "unknown-plugin-known-distribution" and any(
-        e.name == "ur5e" for e in registry.entries("arm")
+        e.name == "lwr4" for e in registry.entries("arm")
     ):
-        pytest.skip("assistio-ur is installed in this environment")
+        pytest.skip("assistio-kuka is installed in this environment")
 
 
 # -- the command line ------------------------------------------------------------------------

@@ -189,14 +189,16 @@ def test_the_reader_splits_a_stream_at_any_byte_boundary() -> None:
 
 
 def test_the_control_script_uses_the_described_registers() -> None:
-    protocol = ScriptProtocol.from_protocol(devices.load("ur5e").protocol)
-    text = control_script(protocol, linear_acceleration=2.5, joint_acceleration=10.0)
+    description = devices.load("ur5e")
+    protocol = ScriptProtocol.from_protocol(description.protocol)
+    assert description.limits is not None
+    text = control_script(protocol, description.limits)
     for needle in (
         f"read_input_integer_register({protocol.watchdog_register})",
         f"read_input_integer_register({protocol.mode_register})",
         *(f"read_input_float_register({r})" for r in protocol.value_registers),
         f"write_output_integer_register({protocol.state_register}, {protocol.state_watchdog})",
-        "speedl(target, a, get_steptime())",
+        "speedl(target, a, get_steptime(), a_rot)",
         "speedj(target, a, get_steptime())",
         "servoj(target",
         "stopl(2.5)",
@@ -204,7 +206,8 @@ def test_the_control_script_uses_the_described_registers() -> None:
         f"age < {protocol.watchdog_timeout!r}",
     ):
         assert needle in text, needle
-    assert text.count("def ") == 1 and text.rstrip().endswith("assistio_control()")
+    assert text.startswith("def assistio_control():") and text.count("def ") == 1
+    assert text.rstrip().endswith("\nend"), "nothing after the program: it would replace it"
     depth = 0
     for line in text.splitlines():
         word = line.strip().split(" ", 1)[0]

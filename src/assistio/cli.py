@@ -182,6 +182,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
     from assistio.collection.session import channel_index, run
     from assistio.filters.threshold_map import Thresholds
     from assistio.interface import Interface
+    from assistio.usermodel.dataset import default_meta
 
     cls = registry.load("interface", args.interface)
     if not (isinstance(cls, type) and issubclass(cls, Interface)):
@@ -215,11 +216,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
         raise DeviceNotFoundError(" ".join(str(exc).split())) from None
     finally:
         screen.close()
-    meta = {
-        "format": "assistio.sip-puff-collection", "version": 1,
-        "rate_hz": int(settings.rate_hz), "device": device, "source": args.interface,
-        "severity": None, "seed": seed, "sets": settings.sets,
-    }  # fmt: skip
+    meta = default_meta(device=device, source=args.interface, seed=seed, sets=settings.sets)
     if interrupted and not args.keep_partial:
         print("assistio: interrupted; nothing saved (--keep-partial keeps it)", file=sys.stderr)
         return EXIT_SIGINT
@@ -230,6 +227,82 @@ def cmd_collect(args: argparse.Namespace) -> int:
     print(f"{path}: {len(recorder)} samples, {recorder.arrays()['t'][-1]:.0f} s, "
           f"{len(task.results) - missed} prompts done, {missed} missed")  # fmt: skip
     return EXIT_SIGINT if interrupted else 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Train a user model on a collection file; a text progress bar goes to stderr."""
+    from assistio.usermodel import dataset, modelfile
+
+    collection = dataset.load_collection(args.data)
+    try:
+        from assistio.usermodel.training import TrainingConfig, train
+    except ImportError:
+        return _fail("training needs torch: pip install 'assistio[train]'", EXIT_ERROR)
+    defaults = TrainingConfig()
+    config = TrainingConfig(
+        epochs=args.epochs or defaults.epochs, seed=args.seed if args.seed is not None else 0
+    )
+    bar = _TrainBar(enabled=sys.stderr.isatty() or args.progress)
+    result = train(collection, config, progress=bar.update)
+    bar.close()
+    modelfile.save(args.out, result.model)
+    print(f"{args.out}: {result.epochs} epochs in {result.seconds:.0f} s")
+    for name, scores in (("validation", result.validation), ("test", result.test)):
+        if scores is not None:
+            print(
+                f"  {name}: {scores.windows} windows, model {100 * scores.accuracy:.1f} %, "
+                f"correct-confident {100 * scores.correct_confident:.1f} %, "
+                f"wrong-confident {100 * scores.wrong_confident:.2f} %, "
+                f"IA-map {100 * scores.ia_map:.1f} % vs standard map {100 * scores.standard:.1f} %"
+            )
+    return 0
+
+
+class _TrainBar:
+    """`epoch 12/40 [#####.....] val -0.512 best` redrawn in place on stderr."""
+
+    def __init__(self, enabled: bool, width: int = 30) -> None:
+        self.enabled, self.width, self.drawn = enabled, width, False
+
+    def update(self, p: Any) -> None:
+        if not self.enabled:
+            return
+        filled = round(self.width * p.epoch / p.epochs)
+        mark = " best" if p.best else ""
+        line = (
+            f"epoch {p.epoch}/{p.epochs} [{'#' * filled}{'.' * (self.width - filled)}] "
+            f"train {p.train_loss:.3f} val {p.validation_loss:.3f}{mark}"
+        )
+        print(f"\r\x1b[2K{line}", end="", file=sys.stderr, flush=True)
+        self.drawn = True
+
+    def close(self) -> None:
+        if self.drawn:
+            print(file=sys.stderr)
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    """Standard vs interface-aware map on held-out collection data (paper V-A)."""
+    import importlib.util
+
+    from assistio.usermodel.dataset import build_windows, load_collection
+    from assistio.usermodel.evaluation import evaluate, held_out, plot
+    from assistio.usermodel.runtime import UserModel
+
+    if args.plot and importlib.util.find_spec("matplotlib") is None:
+        return _fail("--plot needs matplotlib: pip install 'assistio[eval]'", EXIT_ERROR)
+    model = UserModel.load(args.model)
+    windows = held_out(build_windows(load_collection(args.data)), whole=args.whole)
+    if len(windows) == 0:
+        raise ConfigurationError(f"{args.data}: no collection-phase samples to evaluate on")
+    result = evaluate(model, windows, args.epsilon)
+    part = "every window" if args.whole else "the last 20 % by time"
+    print(f"{args.data} ({part}) with {args.model} (epsilon {args.epsilon or model.epsilon:g})")
+    print(result.format())
+    if args.plot:
+        label = Path(args.data).stem
+        print(f"plot: {plot([(label, result.standard, result.interface_aware)], args.plot)}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -276,6 +349,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-partial", action="store_true", help="save an interrupted session")
     p.add_argument("--force", action="store_true", help="overwrite FILE")
     p.set_defaults(func=cmd_collect)
+
+    p = sub.add_parser("train", help="train an interface-aware user model on a collection file")
+    p.add_argument("data", help="collection file from `assistio collect`")
+    p.add_argument("--out", required=True, metavar="MODEL", help="model file to write")
+    p.add_argument("--epochs", type=int, metavar="N", help="at most N epochs (early stopping)")
+    p.add_argument("--seed", type=int, metavar="S", help="seed of the whole training (0)")
+    p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="standard vs interface-aware map on held-out data")
+    p.add_argument("model", help="user model file (from `assistio train`)")
+    p.add_argument("data", help="collection file")
+    p.add_argument("--whole", action="store_true",
+                   help="every window (DATA is another session), not the last 20 %%")  # fmt: skip
+    p.add_argument("--epsilon", type=float, help="confidence threshold (default: the model's)")
+    p.add_argument("--plot", metavar="PNG", help="write the accuracy plot (Fig. 7)")
+    p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("inspect", help="summarise an MCAP log: channels, counts, rates")
     p.add_argument("log")

@@ -102,10 +102,38 @@ def run_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_ia_eval(subparsers: Subparsers) -> None:
+    parser = subparsers.add_parser(
+        "ia-eval",
+        help="interface-aware vs standard map on simulated users (train one session, test another)",
+        description="For each severity and seed: simulate two collection sessions, train a "
+        "user model on the first, evaluate both maps on the second; print the per-user table, "
+        "averages and whether the paper's criteria hold.",
+    )
+    parser.add_argument("--severity", nargs="+", default=["mild", "moderate", "severe"],
+                        choices=["able-bodied", "mild", "moderate", "severe"])  # fmt: skip
+    parser.add_argument("--seeds", type=int, default=5, help="simulated users per severity")
+    parser.add_argument("--epochs", type=int, help="training epochs (default: the model's)")
+    parser.add_argument("--jobs", type=int, default=1, help="users trained in parallel")
+    parser.add_argument("--quick", action="store_true",
+                        help="short sessions and a tiny model: checks the plumbing, not the claims")
+    parser.add_argument("--plot", metavar="PNG", help="write the accuracy plot (Fig. 7)")
+    parser.add_argument("--check", action="store_true", help="exit 1 if a criterion fails")
+    parser.set_defaults(run=run_ia_eval)
+
+
+def run_ia_eval(args: argparse.Namespace) -> int:
+    from assistio_sims import ia_eval
+
+    return ia_eval.main(args.severity, args.seeds, epochs=args.epochs, quick=args.quick,
+                        jobs=args.jobs, plot_path=args.plot, check=args.check)  # fmt: skip
+
+
 SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     add_confusion,
     add_reach,
     add_collect,
+    add_ia_eval,
 ]
 
 

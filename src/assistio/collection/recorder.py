@@ -7,7 +7,7 @@ the simulated studies record dozens of sessions.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -15,6 +15,9 @@ import numpy.typing as npt
 from assistio.collection.schedule import ACTIONS
 from assistio.collection.task import Tick
 from assistio.messages import SipPuff
+
+if TYPE_CHECKING:
+    from assistio.usermodel.dataset import Collection
 
 _INDEX = {action: i for i, action in enumerate(ACTIONS)}
 _COLUMNS: dict[str, type[np.generic]] = {
@@ -56,8 +59,14 @@ class Recorder:
             out["t"] -= out["t"][0]
         return out
 
-    def save(self, path: str | Path, meta: dict[str, Any]) -> Path:
-        """Write the collection file through the dataset module, which owns the format."""
-        from assistio.usermodel.dataset import Collection, save_collection
+    def collection(self, meta: dict[str, Any]) -> Collection:
+        """The session as the dataset module's `Collection`, which owns the format."""
+        from assistio.usermodel.dataset import Collection
 
-        return save_collection(path, Collection(**self.arrays(), meta=meta))
+        return Collection(**self.arrays(), meta=meta)
+
+    def save(self, path: str | Path, meta: dict[str, Any]) -> Path:
+        """Write the collection file."""
+        from assistio.usermodel.dataset import save_collection
+
+        return save_collection(path, self.collection(meta))

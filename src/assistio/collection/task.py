@@ -97,8 +97,8 @@ class CollectionTask:
         self.sets = schedule(seed, self.settings.sets)
         self._practice = practice(seed)
         self.results: list[PromptResult] = []
-        self._phase = Phase.FAMILIARISATION if self.settings.familiarisation_s > 0 else (
-            Phase.COLLECTION
+        self._phase = (
+            Phase.FAMILIARISATION if self.settings.familiarisation_s > 0 else Phase.COLLECTION
         )
         self._phase_start: float | None = None
         self._set = 0  # index within the phase

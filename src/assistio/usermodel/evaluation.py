@@ -1,15 +1,15 @@
-"""Offline evaluation of a user model on held-out collection data (paper V-A).
+"""Offline evaluation of a user model on held-out collection data (paper V-A, Table II, Fig. 7).
 
-Two maps are scored against the ground-truth label of every held-out sample: the
-standard threshold map, and the interface-aware map of Algorithm 1 fed back its own
-previously *executed* action, as it is at run time (training sees the previous
-intended action; evaluating with it would flatter the model). Table II splits the
-model's inferences by correct/wrong and confident (H < epsilon)/uncertain, per action;
-`plot` draws the accuracies like Fig. 7.
+Both maps are scored against the ground-truth label of every held-out window: the
+standard threshold map, and the interface-aware map of Algorithm 1 (`runtime.assist`,
+the filter's own rule) fed back its previously *executed* action, as at run time;
+training and `runtime.score` use the previous intended action, which would flatter it.
+Table II splits the model's inferences on the prompted (non-null) windows into
+correct/wrong × confident (H < ε)/uncertain, per action; `plot` draws Fig. 7.
 
-Algorithm 1 depends on its own output only through the previous action, which takes
-one of a few values, so the model is run once per possible previous action over all
-windows (batched) and the sequential part just picks among those answers.
+Algorithm 1 depends on its own past only through the previous action, one of five, so
+the model runs once per possible previous action over all windows (batched) and the
+sequential part only picks among those decisions.
 """
 
 from __future__ import annotations
@@ -21,15 +21,11 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from assistio.usermodel.dataset import ACTIONS, OUTPUTS, TO_OUTPUT, Windows, split_by_time
+from assistio.usermodel.runtime import Decision, UserModel, assist
+
 Ints = npt.NDArray[np.int64]
-Floats = npt.NDArray[np.float64]
 CATEGORIES = ("correct-confident", "correct-uncertain", "wrong-confident", "wrong-uncertain")
-
-
-def normalised_entropy(probs: npt.ArrayLike) -> Floats:
-    """Entropy of each row over log(classes): 0 certain, 1 uniform."""
-    p = np.clip(np.asarray(probs, dtype=np.float64), 1e-12, 1.0)
-    return -(p * np.log(p)).sum(axis=-1) / np.log(p.shape[-1])
 
 
 def accuracy(truth: npt.ArrayLike, actions: npt.ArrayLike) -> float:
@@ -38,66 +34,136 @@ def accuracy(truth: npt.ArrayLike, actions: npt.ArrayLike) -> float:
     return float((truth == actions).mean()) if truth.size else float("nan")
 
 
-def interface_aware(measured: Ints, probs_by_previous: Floats, epsilon: float,
-                    first_previous: int) -> tuple[Ints, Ints, Floats]:  # fmt: skip
-    """Algorithm 1 over a sequence: executed actions, inferred actions and their H.
-
-    `probs_by_previous[a, n]` is the model's output at sample n had action a been
-    executed at n-1; `measured` is the standard map. Actions are class indices.
-    """
-    inferred_all = probs_by_previous.argmax(axis=-1)
-    entropy_all = normalised_entropy(probs_by_previous)
-    n = len(measured)
-    executed = np.empty(n, dtype=np.int64)
-    inferred = np.empty(n, dtype=np.int64)
-    entropy = np.empty(n, dtype=np.float64)
-    previous = first_previous
+def run_sequence(decisions: Sequence[Decision], restart: npt.ArrayLike,
+                 restart_previous: npt.ArrayLike) -> Decision:  # fmt: skip
+    """Algorithm 1 along a sequence: `decisions[a]` is every row's decision had action a
+    been executed just before; where `restart` is set (a new stretch of samples) the
+    previous action is `restart_previous` instead of the last executed one."""
+    restart = np.asarray(restart, bool)
+    again = np.asarray(restart_previous, np.int64)
+    executed_by = np.stack([d.executed for d in decisions])
+    n = executed_by.shape[1]
+    chosen = np.empty(n, np.int64)
+    previous = int(again[0]) if n else 0
     for k in range(n):
-        inferred[k] = inferred_all[previous, k]
-        entropy[k] = entropy_all[previous, k]
-        previous = int(inferred[k]) if entropy[k] < epsilon else int(measured[k])
-        executed[k] = previous
-    return executed, inferred, entropy
+        if restart[k]:
+            previous = int(again[k])
+        chosen[k] = previous
+        previous = int(executed_by[previous, k])
+    rows = np.arange(n)
+    pick = np.stack([d.inferred for d in decisions]), np.stack([d.entropy for d in decisions])
+    return Decision(
+        inferred=pick[0][chosen, rows],
+        entropy=pick[1][chosen, rows],
+        executed=executed_by[chosen, rows],
+        replaced=np.stack([d.replaced for d in decisions])[chosen, rows],
+    )
 
 
 @dataclass(frozen=True)
 class ConfidenceTable:
-    """Counts per intended action (rows) of the four categories of `CATEGORIES`."""
+    """Counts per intended action (rows) in the four `CATEGORIES`: Table II."""
 
     actions: tuple[str, ...]
     counts: Ints  # (actions, 4)
 
-    def percent(self) -> Floats:
-        """Row percentages: Table II."""
+    def percent(self) -> npt.NDArray[np.float64]:
+        """Row percentages (NaN for an action without samples)."""
         rows = self.counts.sum(axis=1, keepdims=True)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(rows > 0, 100.0 * self.counts / np.maximum(rows, 1), np.nan)
+        return np.where(rows > 0, 100.0 * self.counts / np.maximum(rows, 1), np.nan)
 
-    def mean_percent(self) -> Floats:
-        """The four percentages averaged over the actions present (each action weighs one)."""
-        return np.nanmean(self.percent(), axis=0)
+    def mean_percent(self) -> npt.NDArray[np.float64]:
+        """The four percentages averaged over the actions, each weighing one, as Table II."""
+        percent = self.percent()
+        present = ~np.isnan(percent[:, 0])
+        return percent[present].mean(axis=0) if present.any() else np.full(4, np.nan)
 
     def format(self) -> str:
-        width = 12
-        header = "intended".ljust(width) + "".join(c.rjust(19) for c in CATEGORIES) + "  samples"
-        lines = [header]
+        lines = ["intended    " + "".join(f"{c:>19}" for c in CATEGORIES) + "  samples"]
         for action, row, n in zip(self.actions, self.percent(), self.counts.sum(axis=1),
                                   strict=True):  # fmt: skip
-            lines.append(action.ljust(width) + "".join(f"{v:18.1f}%" for v in row) + f"{n:9d}")
-        lines.append("mean".ljust(width) + "".join(f"{v:18.1f}%" for v in self.mean_percent()))
+            lines.append(f"{action:<12}" + "".join(f"{v:18.1f}%" for v in row) + f"{n:9d}")
+        lines.append(f"{'mean':<12}" + "".join(f"{v:18.1f}%" for v in self.mean_percent()))
         return "\n".join(lines)
 
 
-def confidence_table(truth: npt.ArrayLike, inferred: npt.ArrayLike, entropy: npt.ArrayLike,
-                     epsilon: float, actions: Sequence[str]) -> ConfidenceTable:  # fmt: skip
-    """Table II from labels, inferences and their normalised entropies (class indices)."""
-    truth, inferred, entropy = np.asarray(truth), np.asarray(inferred), np.asarray(entropy)
+def confidence_table(
+    truth: npt.ArrayLike,
+    inferred: npt.ArrayLike,
+    entropy: npt.ArrayLike,
+    epsilon: float,
+    actions: Sequence[str] = OUTPUTS,
+) -> ConfidenceTable:
+    """Table II from class indices into `actions` and the normalised entropies."""
+    truth, inferred = np.asarray(truth, np.int64), np.asarray(inferred, np.int64)
     correct = truth == inferred
-    confident = entropy < epsilon
+    confident = np.asarray(entropy) < epsilon
     category = np.where(correct, np.where(confident, 0, 1), np.where(confident, 2, 3))
-    counts = np.zeros((len(actions), len(CATEGORIES)), dtype=np.int64)
+    counts = np.zeros((len(actions), len(CATEGORIES)), np.int64)
     np.add.at(counts, (truth, category), 1)
     return ConfidenceTable(tuple(actions), counts)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A model on held-out windows: both maps' accuracy (Fig. 7) and Table II."""
+
+    windows: int
+    standard: float
+    interface_aware: float
+    replaced: float  # share of windows where the model decided (H < ε, measured not null)
+    table: ConfidenceTable
+
+    @property
+    def correct_confident(self) -> float:
+        return float(self.table.mean_percent()[0])
+
+    @property
+    def wrong_confident(self) -> float:
+        return float(self.table.mean_percent()[2])
+
+    @property
+    def wrong_uncertain(self) -> float:
+        return float(self.table.mean_percent()[3])
+
+    def format(self) -> str:
+        return "\n".join([
+            f"held-out windows {self.windows}: mapping accuracy standard map "
+            f"{100 * self.standard:.1f} %, interface-aware map {100 * self.interface_aware:.1f} %"
+            f" (the model decided {100 * self.replaced:.1f} % of them)",
+            "model predictions on prompted windows (Table II, % of each action):",
+            self.table.format(),
+        ])  # fmt: skip
+
+
+def held_out(windows: Windows, *, whole: bool = False) -> Windows:
+    """The last 20 % by time (the paper's test split), or every window of another session."""
+    return windows if whole else split_by_time(windows, 0.8)[1]
+
+
+def evaluate(model: UserModel, windows: Windows, epsilon: float | None = None) -> Evaluation:
+    """Score the standard map and Algorithm 1 (previous executed action) on `windows`."""
+    epsilon = model.epsilon if epsilon is None else epsilon
+    decisions = [
+        assist(model.predict(windows.pressure, previous), windows.measured, epsilon)
+        for previous in range(len(ACTIONS))
+    ]
+    restart = np.ones(len(windows), bool)
+    restart[1:] = np.diff(windows.end) != 1  # a break or the edge of the split
+    ran = run_sequence(decisions, restart, windows.previous_measured)
+    target = windows.target.astype(np.int64)
+    prompted = TO_OUTPUT[target] >= 0
+    table = confidence_table(
+        TO_OUTPUT[target[prompted]], TO_OUTPUT[ran.inferred[prompted]], ran.entropy[prompted],
+        epsilon,
+    )  # fmt: skip
+    return Evaluation(
+        windows=len(windows),
+        standard=accuracy(target, windows.measured),
+        interface_aware=accuracy(target, ran.executed),
+        replaced=float(ran.replaced.mean()) if len(windows) else float("nan"),
+        table=table,
+    )
 
 
 def plot(results: Sequence[tuple[str, float, float]], path: str | Path,
@@ -105,17 +171,17 @@ def plot(results: Sequence[tuple[str, float, float]], path: str | Path,
     """Fig. 7: standard-map and interface-aware accuracy side by side, one pair per user."""
     import matplotlib
 
-    matplotlib.use("Agg")
+    matplotlib.use("Agg")  # files only: no display, no GUI toolkit
     import matplotlib.pyplot as plt
 
-    labels = [r[0] for r in results]
-    std = np.array([r[1] for r in results]) * 100
-    ia = np.array([r[2] for r in results]) * 100
     x = np.arange(len(results))
-    fig, ax = plt.subplots(figsize=(max(4.0, 0.6 * len(results) + 2), 3.6), layout="constrained")
+    std = [100 * r[1] for r in results]
+    ia = [100 * r[2] for r in results]
+    fig, ax = plt.subplots(figsize=(max(4.0, 0.55 * len(results) + 2.5), 3.8), layout="constrained")
     ax.bar(x - 0.2, std, 0.4, label="Std-Map", color="#9e9e9e")
-    ax.bar(x + 0.2, ia, 0.4, label="IA-Map", color="#3f51b5")
-    ax.set_xticks(x, labels, rotation=45 if len(results) > 6 else 0, ha="right")
+    ax.bar(x + 0.2, ia, 0.4, label="IA-Map", color="#3949ab")
+    ax.set_xticks(x, [r[0] for r in results], rotation=45 if len(results) > 5 else 0,
+                  ha="right" if len(results) > 5 else "center")  # fmt: skip
     ax.set_ylabel("mapping accuracy (%)")
     ax.set_ylim(0, 100)
     ax.set_title(title)

@@ -21,7 +21,8 @@ class IntentGRU(nn.Module):
         self, hidden: int = 60, layers: int = 3, dropout: float = 0.2, features: int = FEATURES
     ) -> None:
         super().__init__()
-        self.gru = nn.GRU(features, hidden, layers, batch_first=True, dropout=dropout)
+        between = dropout if layers > 1 else 0.0  # torch applies it between layers only
+        self.gru = nn.GRU(features, hidden, layers, batch_first=True, dropout=between)
         self.head = nn.Linear(hidden, len(OUTPUTS))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

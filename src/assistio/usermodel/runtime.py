@@ -156,7 +156,9 @@ class _Engine:
         self._ones = [lay.start(k) + lay.slot for k in range(lay.layers)]
         self.state[:, self._ones] = 1.0
         h, span = lay.hidden, 2 * lay.slot + 1
-        self._inputs = [self.state[:, lay.start(k) : lay.start(k) + span] for k in range(lay.layers)]
+        self._inputs = [
+            self.state[:, lay.start(k) : lay.start(k) + span] for k in range(lay.layers)
+        ]
         self._hidden = [
             self.state[:, lay.hidden_start(k) : lay.hidden_start(k) + h] for k in range(lay.layers)
         ]
@@ -169,7 +171,7 @@ class _Engine:
 
     def set_previous(self, previous: npt.ArrayLike) -> None:
         """Tile the previous action (ACTIONS index, one or one per row) on every input."""
-        self.state[:, 1 : FEATURES] = 0.0
+        self.state[:, 1:FEATURES] = 0.0
         rows = np.arange(len(self.state))
         self.state[rows, 1 + np.asarray(previous, np.int64)] = ACTION_SCALE
 

@@ -46,10 +46,12 @@ class TrainingConfig:
     tau: float = 0.02
     lr_factor: float = 0.8
     lr_patience: int = 2
-    epochs: int = 40
+    #: At most; early stopping usually ends sooner. 30 keeps a 7-minute session under
+    #: 5 minutes of training on one core.
+    epochs: int = 30
     batch_size: int = 64
     #: Early stopping: epochs without a better validation loss.
-    patience: int = 6
+    patience: int = 5
     #: Share of the collection held out for testing (the paper's 20 %), then the share of
     #: the rest used for validation; both split by time.
     holdout: float = 0.2
@@ -57,7 +59,9 @@ class TrainingConfig:
     measured_previous: float = 0.5
     noise: float = 0.01
     seed: int = 0
-    threads: int = 2
+    #: A GRU this small gains little from more threads, and on a busy machine extra
+    #: threads spin against each other (10x slower on 2 loaded cores); one is also fixed.
+    threads: int = 1
 
 
 @dataclass(frozen=True)
@@ -105,7 +109,7 @@ def split(collection: Collection, config: TrainingConfig) -> tuple[Windows, Wind
 
 def train(
     collection: Collection,
-    config: TrainingConfig = TrainingConfig(),  # noqa: B008 - frozen, shared safely
+    config: TrainingConfig = TrainingConfig(),
     progress: Callable[[Progress], None] | None = None,
 ) -> TrainingResult:
     """Fit an IntentGRU on the collection; the best validation epoch is kept."""

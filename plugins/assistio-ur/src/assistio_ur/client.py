@@ -120,6 +120,7 @@ class RTDEClient:
         self._thread.start()
 
     def pause(self) -> bool:
+        """Stop the stream; the receive thread hands the reply over."""
         kind, payload = self._request(rtde.encode_packet(PacketType.PAUSE), PacketType.PAUSE)
         return rtde.parse_accepted(kind, payload)
 
@@ -145,14 +146,15 @@ class RTDEClient:
         """The next package to arrive; raises DeviceFault when none comes in time."""
         with self.arrived:
             before = self.stats.packages
-            if not self.arrived.wait_for(
-                lambda: self.stats.packages > before or not self.streaming, timeout
-            ) or self.stats.packages == before:
+            self.arrived.wait_for(
+                lambda: self.stats.packages > before or self.error is not None, timeout
+            )
+            if self.stats.packages == before or self.latest is None:
+                cause = f" ({self.error})" if self.error else ""
                 raise DeviceFault(
-                    f"UR controller at {self.address}: no data package within {timeout:.3f} s"
-                    + (f" ({self.error})" if self.error else "")
+                    f"UR controller at {self.address}: no data package within "
+                    f"{timeout:.3f} s{cause}"
                 )
-            assert self.latest is not None
             return self.latest
 
     # Internals ------------------------------------------------------------------------------

@@ -130,13 +130,13 @@ class UR5e(Arm):
         self._dashboard: Dashboard | None = None
         self._protocol: ScriptProtocol | None = None
         self._script = ""
+        self._script_sent = False
         self._beat = 0
         self._moving = False  # motion allowed: set on activate, cleared on deactivate
         self._error: AssistioError | None = None
         self._closed = threading.Event()
         self._reconnector: threading.Thread | None = None
         self._inputs: Recipe | None = None
-        self._accelerations = (0.0, 0.0)
         self._at: dict[str, int] = {}
         self.host = config.host
         self.ports: dict[str, int] = {}
@@ -157,17 +157,18 @@ class UR5e(Arm):
         cfg, limits = self.settings, self.description.limits
         assert limits is not None  # arms always have limits
         self._protocol = ScriptProtocol.from_protocol(self.description.protocol)
-        self._accelerations = (limits.cartesian_linear_acceleration, max(limits.joint_acceleration))
-        self._script = control_script(
-            self._protocol,
-            linear_acceleration=self._accelerations[0],
-            joint_acceleration=self._accelerations[1],
-        )
+        self._script = control_script(self._protocol, limits)
         self.ports = self._resolve_ports()
         self._closed.clear()
-        self._dashboard = Dashboard(self.host, self.ports["dashboard_port"], timeout=cfg.timeout)
-        self._check_robot(self._dashboard)
-        self._client = self._connect()
+        try:
+            self._dashboard = Dashboard(
+                self.host, self.ports["dashboard_port"], timeout=cfg.timeout
+            )
+            self._check_robot(self._dashboard)
+            self._client = self._connect()
+        except BaseException:
+            self._on_close()
+            raise
 
     def _on_activate(self) -> None:
         with self._lock:
@@ -197,11 +198,16 @@ class UR5e(Arm):
         if reconnector is not None and reconnector is not threading.current_thread():
             reconnector.join()
         if client is not None:
+            if client.streaming:  # leave the controller's RTDE server idle, not cut off
+                with contextlib.suppress(AssistioError):
+                    client.pause()
             client.close()
         if dashboard is not None:
-            with contextlib.suppress(AssistioError):
-                dashboard.stop()  # end the control script: no program left reading registers
+            if self._script_sent:  # end our script, never another client's program
+                with contextlib.suppress(AssistioError):
+                    dashboard.stop()
             dashboard.close()
+        self._script_sent = False
 
     # Arm -----------------------------------------------------------------------------------
     def _read(self) -> ArmState:
@@ -218,6 +224,13 @@ class UR5e(Arm):
             raise DeviceFault(f"{self.name}: no UR5e state received yet")
         return self._decode(package)
 
+    def next_state(self, timeout: float | None = None) -> URState:
+        """Block until the next package arrives: paces a loop on the controller's clock."""
+        client = self._client
+        if client is None:
+            raise DeviceFault(f"{self.name}: UR5e is not connected")
+        return self._decode(client.wait_package(timeout or self.settings.timeout))
+
     def _seed(self, state: ArmState) -> None:
         """Hold still: zero joint speed with a fresh watchdog, whatever was commanded before."""
         self._send(self._codes.mode_speedj, np.zeros(6))
@@ -229,7 +242,7 @@ class UR5e(Arm):
             values = self._send(self._codes.mode_speedj, command.joint.values)
             return ArmCommand(joint=JointCommand(command.joint.t, values))
         if command.twist is not None:
-            values = self._send(self._codes.mode_speedl, command.twist.values, linear=True)
+            values = self._send(self._codes.mode_speedl, command.twist.values)
             return ArmCommand(twist=Twist(command.twist.t, values))
         return ArmCommand()  # nothing to move: the watchdog stops the arm if this lasts
 
@@ -269,17 +282,18 @@ class UR5e(Arm):
             raise DeviceFault(f"{self.name}: UR5e is not configured")
         return self._protocol
 
-    def _send(self, mode: int, values: Vector, *, linear: bool = False) -> Vector:
-        """Write the command registers with the next watchdog count; returns what was sent."""
+    def _send(self, mode: int, values: Vector) -> Vector:
+        """Write the command registers with the next watchdog count; returns what was sent.
+
+        Acceleration and servo time are 0: the script uses the description's limits."""
         client, inputs = self._client, self._inputs
         if client is None or inputs is None:
             raise DeviceFault(f"{self.name}: UR5e is not connected")
         values = np.asarray(values, dtype=float)
         if values.shape != (6,) or not np.isfinite(values).all():
             raise ValueError(f"{self.name}: expected 6 finite values, got {values!r}")
-        acceleration = self._accelerations[0 if linear else 1]
         self._beat = (self._beat + 1) & 0x7FFFFFFF
-        client.send(inputs, (mode, self._beat, *values.tolist(), acceleration, 0.0))
+        client.send(inputs, (mode, self._beat, *values.tolist(), 0.0, 0.0))
         return values
 
     # Connection ----------------------------------------------------------------------------
@@ -316,6 +330,9 @@ class UR5e(Arm):
         """Remote control, powered and running, and no safety stop, before any program."""
         where = f"{self.name}: UR5e at {self.host}"
         dashboard.require_remote_control()
+        fault = safety_fault(dashboard.safety_status(), where)
+        if fault is not None:  # first: an emergency stop also powers the arm off
+            raise fault
         mode = dashboard.robot_mode()
         if mode != RobotMode.RUNNING.name:
             if not self.settings.power_on:
@@ -324,9 +341,6 @@ class UR5e(Arm):
                     "(or set power_on = true with the arm clear)"
                 )
             self._power_on(dashboard)
-        fault = safety_fault(dashboard.safety_status(), where)
-        if fault is not None:
-            raise fault
 
     def _power_on(self, dashboard: Dashboard) -> None:
         deadline = time.monotonic() + self.settings.power_on_timeout
@@ -372,6 +386,7 @@ class UR5e(Arm):
         try:
             with socket.create_connection(address, timeout=self.settings.timeout) as sock:
                 sock.sendall(self._script.encode("ascii"))
+            self._script_sent = True
         except OSError as exc:
             raise DeviceNotFoundError(
                 f"{self.name}: UR script port {self.host}:{address[1]}: {exc}"

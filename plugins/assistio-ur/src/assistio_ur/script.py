@@ -17,6 +17,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
+from assistio.devices import LimitsSpec
 from assistio.errors import ConfigurationError
 
 __all__ = ["ScriptProtocol", "control_script"]
@@ -88,13 +89,14 @@ class ScriptProtocol:
         ]
 
 
-def control_script(
-    p: ScriptProtocol, *, linear_acceleration: float, joint_acceleration: float
-) -> str:
-    """The program for port 30003; the accelerations (m/s², rad/s²) replace a 0 register
-    and are the decelerations of every stop."""
+def control_script(p: ScriptProtocol, limits: LimitsSpec) -> str:
+    """The program for port 30003: one top-level `def`, which the controller runs as it
+    arrives (a trailing call would be a second program replacing it). The description's
+    accelerations stand in for an acceleration register of 0 and decelerate every stop."""
     target = ", ".join(f"read_input_float_register({r})" for r in p.value_registers)
-    lin, joint = repr(float(linear_acceleration)), repr(float(joint_acceleration))
+    lin = repr(float(limits.cartesian_linear_acceleration))
+    rot = repr(float(limits.cartesian_angular_acceleration))
+    joint = repr(float(max(limits.joint_acceleration)))
     return f"""def assistio_control():
   # assistio: motion from RTDE input registers, stopped by a watchdog.
   global mode = {p.mode_idle}
@@ -132,10 +134,12 @@ def control_script(
       moving = mode
       write_output_integer_register({p.state_register}, {p.state_running})
       a = accel
+      a_rot = accel
       if a <= 0:
         a = {lin}
+        a_rot = {rot}
       end
-      speedl(target, a, get_steptime())
+      speedl(target, a, get_steptime(), a_rot)
     elif fresh and mode == {p.mode_speedj}:
       moving = mode
       write_output_integer_register({p.state_register}, {p.state_running})
@@ -168,5 +172,4 @@ def control_script(
     end
   end
 end
-assistio_control()
 """

@@ -23,6 +23,7 @@ from assistio.collection import CollectionTask, Recorder, Stage, TaskSettings, T
 from assistio.collection.schedule import HARD
 from assistio.filters.threshold_map import Thresholds
 from assistio.messages import SipPuff
+from assistio.usermodel.dataset import Collection, default_meta, save_collection
 from assistio_sims.operators.sip_puff import PROFILES, Severity, SipPuffOperator, SipPuffProfile
 
 #: How much people of one severity differ from each other (relative spread).
@@ -116,19 +117,26 @@ def collect(
     return recorder, task
 
 
-def meta(severity: Severity | str, seed: int, session: int, settings: TaskSettings) -> dict[str, Any]:
+def meta(
+    severity: Severity | str, seed: int, session: int, settings: TaskSettings
+) -> dict[str, Any]:
     """The `meta` of a simulated collection file."""
-    return {
-        "format": "assistio.sip-puff-collection",
-        "version": 1,
-        "rate_hz": int(settings.rate_hz),
-        "device": "breeze",
-        "source": "simulated",
-        "severity": str(Severity(severity)),
-        "seed": seed,
-        "session": session,
-        "sets": settings.sets,
-    }
+    return default_meta(
+        source="simulated", severity=str(Severity(severity)), seed=seed, session=session,
+        sets=settings.sets, rate_hz=int(settings.rate_hz),
+    )  # fmt: skip
+
+
+def simulated_session(
+    severity: Severity | str,
+    seed: int,
+    session: int = 0,
+    settings: TaskSettings | None = None,
+) -> Collection:
+    """One simulated session of one person as a `Collection`."""
+    settings = settings or TaskSettings(familiarisation_s=30.0)
+    recorder, _ = collect(severity, seed, session=session, settings=settings)
+    return recorder.collection(meta(severity, seed, session, settings))
 
 
 def save_session(
@@ -140,6 +148,4 @@ def save_session(
     settings: TaskSettings | None = None,
 ) -> Path:
     """Simulate one session and write its collection file."""
-    settings = settings or TaskSettings(familiarisation_s=30.0)
-    recorder, _ = collect(severity, seed, session=session, settings=settings)
-    return recorder.save(path, meta(severity, seed, session, settings))
+    return save_collection(path, simulated_session(severity, seed, session, settings))

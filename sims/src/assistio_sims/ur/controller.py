@@ -76,7 +76,7 @@ class EmulatedController:
         self.period = 1.0 / cycle_hz
         self.watchdog_timeout = watchdog_timeout
         self.unlock_delay = unlock_delay
-        self.check = LimitCheck(self.model, 2.0 * self.period, workspace)
+        self.limit_check = LimitCheck(self.model, 2.0 * self.period, workspace)
         self.registers = Registers()
         self.robot_mode = robot_mode
         self.safety_mode = SafetyMode.NORMAL
@@ -106,7 +106,7 @@ class EmulatedController:
             qd = np.zeros(self.model.dof)
             if self._script is not None and self.runtime_state == RuntimeState.PLAYING:
                 qd = self._script.step(self.registers, q, now) * self._speed_fraction
-                reason = self.check.violation(q, qd, tcp.translation)
+                reason = self.limit_check.violation(q, qd, tcp.translation)
                 if reason is not None:
                     self._protective_stop(reason, now)
                     qd = np.zeros(self.model.dof)
@@ -126,7 +126,8 @@ class EmulatedController:
             self._speed_fraction = float(np.clip(reg.speed_slider_fraction, 0.0, 1.0))
         if "standard_digital_output" in names:
             mask = reg.standard_digital_output_mask & 0xFF
-            self._digital_outputs = self._digital_outputs & ~mask | reg.standard_digital_output & mask
+            value = reg.standard_digital_output & mask
+            self._digital_outputs = self._digital_outputs & ~mask | value
 
     def _snapshot(
         self, cycle: int, q: np.ndarray, qd: np.ndarray, qd_cmd: np.ndarray, tcp: pin.SE3
@@ -171,7 +172,8 @@ class EmulatedController:
         """A program from the script port: it runs at once if the robot can run it."""
         with self._lock:
             if not self.remote_control:
-                self._log(f"program {program.name or program.text.strip()!r} ignored: local control")
+                what = program.name or program.text.strip()
+                self._log(f"program {what!r} ignored: local control")
                 return
             if program.kind == "sec":
                 self._log(f"secondary program {program.name!r} run")

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from assistio_sims.ur.snapshot import Snapshot
-from assistio_sims.ur.tcp import LoopbackServer
+from assistio_sims.ur.tcp import LoopbackServer, shutdown
 from assistio_sims.ur.variables import INPUTS, OUTPUTS, Output
 from assistio_sims.ur.wire import (
     HEADER,
@@ -122,10 +122,7 @@ class _Client:
     def _drop(self) -> None:
         self.dropped = True
         self.backlog.clear()
-        try:
-            self.conn.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass
+        shutdown(self.conn)
 
 
 class RtdeServer:
@@ -155,22 +152,23 @@ class RtdeServer:
         #: Malformed or unexpected packets received, all clients together.
         self.protocol_errors = 0
         self.packages_sent = 0
-        self._server = LoopbackServer("rtde", host, port, self._handle)
-        self.port = self._server.port
+        #: The listener (its port is the one clients connect to).
+        self.server = LoopbackServer("rtde", host, port, self._handle)
+        self.port = self.server.port
 
     # lifecycle -----------------------------------------------------------------------------
     def start(self) -> None:
-        self._server.start()
+        self.server.start()
 
     def close(self) -> None:
-        self._server.close()
+        self.server.close()
 
     def check(self) -> None:
-        self._server.check()
+        self.server.check()
 
     @property
     def client_count(self) -> int:
-        return self._server.client_count
+        return self.server.client_count
 
     # fault injection -----------------------------------------------------------------------
     def set_latency(self, seconds: float) -> None:
@@ -189,7 +187,7 @@ class RtdeServer:
             self._stall_until = time.monotonic() + seconds
 
     def disconnect_all(self) -> None:
-        self._server.disconnect_all()
+        self.server.disconnect_all()
 
     # the controller's cycle ----------------------------------------------------------------
     def take_inputs(self, now: float) -> list[InputPackage]:
@@ -278,8 +276,9 @@ class RtdeServer:
             return packet(kind, self._setup_inputs(client, payload))
         if kind in (PacketType.START, PacketType.PAUSE):
             client.started = kind == PacketType.START
-            if client.output is not None:
-                client.output.phase = 1.0  # the first package goes out on the next cycle
+            out = client.output
+            if out is not None:  # the first package goes out on the next cycle
+                out.phase = 1.0 - out.frequency / self.cycle_hz
             return packet(kind, b"\x01")
         if kind == PacketType.DATA_PACKAGE:
             self._data_package(client, payload)

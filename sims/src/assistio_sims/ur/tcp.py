@@ -5,12 +5,13 @@ Emulators are test equipment: they only ever bind a loopback address.
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import socket
 import threading
 from collections.abc import Callable
 
-__all__ = ["LoopbackServer", "is_loopback"]
+__all__ = ["LoopbackServer", "is_loopback", "shutdown"]
 
 _JOIN_TIMEOUT = 5.0
 
@@ -60,13 +61,13 @@ class LoopbackServer:
         with self._lock:
             clients = list(self._clients)
         for conn in clients:
-            _shutdown(conn)
+            shutdown(conn)
 
     def close(self) -> None:
         """Stop accepting, close every client and join the threads; idempotent."""
         with self._lock:
             self._closed = True
-        _shutdown(self._sock)
+        shutdown(self._sock)
         self._sock.close()
         self.disconnect_all()
         if self._accept.is_alive():
@@ -107,7 +108,7 @@ class LoopbackServer:
         finally:
             with self._lock:
                 self._clients.discard(conn)
-            _shutdown(conn)
+            shutdown(conn)
             conn.close()
 
 
@@ -115,8 +116,7 @@ def _family(host: str) -> socket.AddressFamily:
     return socket.AF_INET6 if ":" in host else socket.AF_INET
 
 
-def _shutdown(sock: socket.socket) -> None:
-    try:
+def shutdown(sock: socket.socket) -> None:
+    """Shut both directions, waking a thread blocked in recv; a closed socket is fine."""
+    with contextlib.suppress(OSError):
         sock.shutdown(socket.SHUT_RDWR)
-    except OSError:
-        pass

@@ -125,9 +125,7 @@ def _inputs() -> dict[str, Input]:
     inp: dict[str, Input] = {
         "speed_slider_mask": Input("UINT32", setter("speed_slider_mask", int)),
         "speed_slider_fraction": Input("DOUBLE", setter("speed_slider_fraction", float)),
-        "standard_digital_output_mask": Input(
-            "UINT8", setter("standard_digital_output_mask", int)
-        ),
+        "standard_digital_output_mask": Input("UINT8", setter("standard_digital_output_mask", int)),
         "standard_digital_output": Input("UINT8", setter("standard_digital_output", int)),
         "external_force_torque": Input("VECTOR6D", setter("external_force_torque", tuple)),
         "input_bit_registers0_to_31": Input("UINT32", _word_writer(0)),

@@ -1,0 +1,136 @@
+"""`assistio-sims ia-eval`: the interface-aware map evaluated on simulated users (issue 4).
+
+Each simulated person (severity, seed) does the collection task twice; a model is trained
+on the first session and both maps are scored on the whole second one, with Algorithm 1
+fed its own executed actions (`usermodel.evaluation`). The table is the paper's Fig. 7
+and Table II per person; the verdict checks the paper's claims: the interface-aware map
+beats the standard map for every person, and on average wrong-confident <= 1 % and
+correct-confident >= 90 % (averaged over actions as in Table II, then over people).
+
+People are independent, so `jobs` > 1 trains several at once, splitting the threads.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from assistio.collection import TaskSettings
+from assistio.usermodel.dataset import build_windows
+from assistio.usermodel.evaluation import Evaluation, evaluate, plot
+from assistio_sims.operators.collection_user import simulated_session
+
+SEVERITIES = ("mild", "moderate", "severe")
+WRONG_CONFIDENT_MAX = 1.0  # %
+CORRECT_CONFIDENT_MIN = 90.0  # %
+#: --quick: a short session and a small, briefly trained model; checks the plumbing only.
+QUICK_SETTINGS = TaskSettings(sets=8, familiarisation_s=0.0, break_s=5.0)
+QUICK_MODEL = {"hidden": 16, "layers": 1, "epochs": 2}
+
+
+@dataclass(frozen=True)
+class PersonResult:
+    severity: str
+    seed: int
+    evaluation: Evaluation
+    epochs: int
+    train_seconds: float
+
+
+def evaluate_person(severity: str, seed: int, settings: TaskSettings,
+                    model: dict[str, float | int]) -> PersonResult:  # fmt: skip
+    """Train on session 0 of this person, evaluate on session 1."""
+    from assistio.usermodel.runtime import UserModel
+    from assistio.usermodel.training import TrainingConfig, train
+
+    training = simulated_session(severity, seed, 0, settings)
+    testing = simulated_session(severity, seed, 1, settings)
+    config = dataclasses.replace(TrainingConfig(), holdout=0.0, seed=seed, **model)
+    result = train(training, config)
+    evaluation = evaluate(UserModel(result.model), build_windows(testing))
+    return PersonResult(severity, seed, evaluation, result.epochs, result.seconds)
+
+
+def verdict(results: Sequence[PersonResult]) -> list[tuple[bool, str]]:
+    """The Must-show criteria, each with whether it holds."""
+    better = [r.evaluation.interface_aware > r.evaluation.standard for r in results]
+    wc = float(np.mean([r.evaluation.wrong_confident for r in results]))
+    cc = float(np.mean([r.evaluation.correct_confident for r in results]))
+    return [
+        (all(better), f"IA map more accurate than the standard map for every user "
+                      f"({sum(better)}/{len(better)})"),
+        (wc <= WRONG_CONFIDENT_MAX, f"wrong-confident on average {wc:.2f} % <= 1 %"),
+        (cc >= CORRECT_CONFIDENT_MIN, f"correct-confident on average {cc:.1f} % >= 90 %"),
+    ]  # fmt: skip
+
+
+def format_report(results: Sequence[PersonResult]) -> str:
+    """One row per person, averages per severity and overall, then the verdict."""
+    header = (f"{'severity':<9} {'seed':>4} {'std acc':>8} {'IA acc':>7} {'corr-conf':>9} "
+              f"{'wrong-conf':>10} {'wrong-unc':>9} {'epochs':>6} {'train s':>7}")  # fmt: skip
+
+    def row(name: str, seed: str, group: Sequence[PersonResult]) -> str:
+        e = [r.evaluation for r in group]
+        return (
+            f"{name:<9} {seed:>4} {100 * np.mean([x.standard for x in e]):7.1f}% "
+            f"{100 * np.mean([x.interface_aware for x in e]):6.1f}% "
+            f"{np.mean([x.correct_confident for x in e]):8.1f}% "
+            f"{np.mean([x.wrong_confident for x in e]):9.2f}% "
+            f"{np.mean([x.wrong_uncertain for x in e]):8.1f}% "
+            f"{np.mean([r.epochs for r in group]):6.0f} "
+            f"{np.mean([r.train_seconds for r in group]):7.0f}"
+        )
+
+    lines = [header]
+    lines += [row(r.severity, str(r.seed), [r]) for r in results]
+    lines.append("-" * len(header))
+    for severity in dict.fromkeys(r.severity for r in results):
+        lines.append(row(severity, "mean", [r for r in results if r.severity == severity]))
+    lines.append(row("all", "mean", results))
+    lines.append("(accuracies over every window of the test session; the confidence columns are")
+    lines.append(" Table II's, averaged over the four prompted actions)")
+    for ok, text in verdict(results):
+        lines.append(f"{'PASS' if ok else 'FAIL'}  {text}")
+    return "\n".join(lines)
+
+
+def main(severities: Sequence[str] = SEVERITIES, seeds: int = 5, *, epochs: int | None = None,
+         quick: bool = False, jobs: int = 1, plot_path: str | Path | None = None,
+         check: bool = False) -> int:  # fmt: skip
+    """Run the study and print the report; with `check`, exit 1 unless every criterion holds."""
+    settings = QUICK_SETTINGS if quick else TaskSettings(familiarisation_s=30.0)
+    cores = os.cpu_count() or 1
+    model: dict[str, float | int] = dict(QUICK_MODEL) if quick else {}
+    model["threads"] = max(1, cores // max(1, jobs))
+    if epochs is not None:
+        model["epochs"] = epochs
+    people = [(s, seed) for s in severities for seed in range(seeds)]
+    started = time.perf_counter()
+    print(f"ia-eval: {len(people)} simulated users ({', '.join(severities)} x {seeds} seeds), "
+          f"train on session 0, test on session 1{' (quick mode)' if quick else ''}",
+          flush=True)  # fmt: skip
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(evaluate_person, s, seed, settings, model) for s, seed in people]
+            results = [f.result() for f in futures]
+    else:
+        results = []
+        for s, seed in people:
+            results.append(evaluate_person(s, seed, settings, model))
+            e = results[-1].evaluation
+            print(f"  {s} seed {seed}: std {100 * e.standard:.1f} %, "
+                  f"IA {100 * e.interface_aware:.1f} %", flush=True)  # fmt: skip
+    print(format_report(results))
+    print(f"total {time.perf_counter() - started:.0f} s")
+    if plot_path is not None:
+        labels = [(f"{r.severity[:3]}-{r.seed}", r.evaluation.standard,
+                   r.evaluation.interface_aware) for r in results]  # fmt: skip
+        print(f"plot: {plot(labels, plot_path, 'Simulated users: mapping accuracy')}")
+    return 0 if not check or all(ok for ok, _ in verdict(results)) else 1

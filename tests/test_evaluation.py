@@ -1,0 +1,200 @@
+"""Offline evaluation of user models: Table II, Algorithm 1 along a sequence, Fig. 7, CLI.
+
+The logic is tested on hand-made probabilities; the end-to-end tests train a tiny real
+model on a short simulated session (marked slow).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from assistio.usermodel.dataset import ACTIONS, OUTPUTS, TO_OUTPUT
+from assistio.usermodel.evaluation import (
+    CATEGORIES,
+    accuracy,
+    confidence_table,
+    evaluate,
+    held_out,
+    plot,
+    run_sequence,
+)
+from assistio.usermodel.runtime import assist
+
+A = {name: i for i, name in enumerate(ACTIONS)}
+EPS = 0.1
+SURE = {o: np.eye(4)[i] * 0.996 + 0.001 for i, o in enumerate(OUTPUTS)}  # H ~ 0.03
+UNSURE = np.full(4, 0.25)  # H = 1
+
+
+def test_table_ii_counts_each_category_per_intended_action() -> None:
+    # OUTPUTS indices: 0 hard-sip, 1 soft-sip, 2 soft-puff, 3 hard-puff.
+    truth = [0, 0, 0, 0, 1, 1, 3, 3, 3, 3]
+    inferred = [0, 0, 1, 1, 1, 1, 3, 0, 3, 3]
+    entropy = [0.01, 0.5, 0.02, 0.9, 0.0, 0.05, 0.3, 0.09, 0.1, 0.01]
+    table = confidence_table(truth, inferred, entropy, EPS)
+    assert table.actions == OUTPUTS
+    np.testing.assert_array_equal(
+        table.counts, [[1, 1, 1, 1], [2, 0, 0, 0], [0, 0, 0, 0], [1, 2, 1, 0]]
+    )  # H == epsilon is uncertain (H < epsilon is confident)
+    percent = table.percent()
+    np.testing.assert_allclose(percent[0], [25, 25, 25, 25])
+    np.testing.assert_allclose(percent[3], [25, 50, 25, 0])
+    assert np.isnan(percent[2]).all()  # no soft-puff prompts: no row, not zeros
+    # The mean over actions weighs each present action once, as the paper's averages.
+    np.testing.assert_allclose(table.mean_percent(), [50, 25, 50 / 3, 25 / 3])
+    text = table.format()
+    assert all(c in text for c in CATEGORIES) and "hard-puff" in text and "nan%" in text
+
+
+def test_accuracy_is_the_share_of_intended_actions() -> None:
+    assert accuracy([1, 2, 3, 4], [1, 2, 0, 4]) == 0.75
+    assert np.isnan(accuracy([], []))
+
+
+def by_previous(model: dict[int, list[np.ndarray]], default: list[np.ndarray]) -> np.ndarray:
+    """(5, n, 4) probabilities: `model[a]` had action a been executed before, else default."""
+    return np.stack([np.stack(model.get(a, default)) for a in range(len(ACTIONS))])
+
+
+def test_algorithm_1_feeds_back_the_executed_action() -> None:
+    # A soft sip that overshoots into hard for two samples. The model knows the overshoot
+    # only once soft-sip was executed; after anything else it is unsure.
+    measured = np.array([A["soft-sip"], A["hard-sip"], A["hard-sip"], A["soft-sip"]])
+    n = len(measured)
+    probs = by_previous({A["soft-sip"]: [SURE["soft-sip"]] * n}, [UNSURE] * n)
+    decisions = [assist(probs[a], measured, EPS) for a in range(len(ACTIONS))]
+    start = np.zeros(n, bool)
+    start[0] = True
+    null_before = np.full(n, A["null"])
+    ran = run_sequence(decisions, start, null_before)
+    # 0: after null, unsure: the measured soft-sip is executed; 1, 2: after soft-sip, sure:
+    # the hard-sip is replaced; 3: the model decides (and agrees with the measurement).
+    np.testing.assert_array_equal(ran.executed, [A["soft-sip"]] * 4)
+    np.testing.assert_array_equal(ran.replaced, [False, True, True, True])
+    assert ran.entropy[0] == pytest.approx(1.0) and ran.entropy[1] < EPS
+    # A restart (e.g. after a break) forgets the executed action: sample 2 is after null.
+    start[2] = True
+    again = run_sequence(decisions, start, null_before)
+    np.testing.assert_array_equal(
+        again.executed, [A["soft-sip"], A["soft-sip"], A["hard-sip"], A["soft-sip"]]
+    )
+    # Fed the intended previous action instead, the map would look better than it is.
+    intended = [assist(probs[A["soft-sip"]], measured, EPS)] * len(ACTIONS)
+    assert run_sequence(intended, start, np.full(n, A["soft-sip"])).replaced.all()
+
+
+def test_a_confident_mistake_locks_in_and_a_measured_null_is_kept() -> None:
+    # After soft-sip the model is sure of soft-sip whatever happens: a hard sip prompted
+    # after a soft one is replaced, wrongly and confidently, until the person rests.
+    measured = np.array([A["soft-sip"], A["hard-sip"], A["hard-sip"], A["null"], A["hard-sip"]])
+    truth = np.array([A["soft-sip"], A["hard-sip"], A["hard-sip"], A["null"], A["hard-sip"]])
+    n = len(measured)
+    probs = by_previous(
+        {A["soft-sip"]: [SURE["soft-sip"]] * n, A["null"]: [SURE["hard-sip"]] * n},
+        [UNSURE] * n,
+    )
+    decisions = [assist(probs[a], measured, EPS) for a in range(len(ACTIONS))]
+    start = np.zeros(n, bool)
+    start[0] = True
+    ran = run_sequence(decisions, start, np.full(n, A["soft-sip"]))
+    np.testing.assert_array_equal(
+        ran.executed, [A["soft-sip"], A["soft-sip"], A["soft-sip"], A["null"], A["hard-sip"]]
+    )
+    assert accuracy(truth, ran.executed) == 0.6 and accuracy(truth, measured) == 1.0
+    prompted = TO_OUTPUT[truth] >= 0
+    table = confidence_table(
+        TO_OUTPUT[truth[prompted]], TO_OUTPUT[ran.inferred[prompted]], ran.entropy[prompted], EPS
+    )
+    hard, soft = OUTPUTS.index("hard-sip"), OUTPUTS.index("soft-sip")
+    np.testing.assert_array_equal(table.counts[hard], [1, 0, 2, 0])  # 2 wrong-confident
+    np.testing.assert_array_equal(table.counts[soft], [1, 0, 0, 0])
+
+
+def test_the_plot_is_a_png_with_a_bar_pair_per_user(tmp_path: Path) -> None:
+    path = plot([("mild-0", 0.8, 0.95), ("severe-0", 0.6, 0.9)], tmp_path / "fig7.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
+
+
+# End to end, with a tiny real model --------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    """A short simulated session (file), another session of the same person, and a model."""
+    pytest.importorskip("torch")
+    from assistio.collection import TaskSettings
+    from assistio.usermodel import modelfile
+    from assistio.usermodel.training import TrainingConfig, train
+    from assistio_sims.operators.collection_user import save_session, simulated_session
+
+    settings = TaskSettings(sets=8, familiarisation_s=0.0, break_s=5.0)
+    folder = tmp_path_factory.mktemp("evaluation")
+    first = save_session(folder / "s0.npz", "moderate", 3, session=0, settings=settings)
+    second = save_session(folder / "s1.npz", "moderate", 3, session=1, settings=settings)
+    config = dataclasses.replace(TrainingConfig(), hidden=12, layers=1, epochs=3, lr=3e-3)
+    result = train(simulated_session("moderate", 3, 0, settings), config)
+    model = modelfile.save(folder / "model.safetensors", result.model)
+    return first, second, model
+
+
+@pytest.mark.slow
+def test_evaluate_scores_both_maps_on_held_out_windows(tiny: tuple[Path, Path, Path]) -> None:
+    from assistio.usermodel.dataset import build_windows, load_collection
+    from assistio.usermodel.runtime import UserModel
+
+    first, second, path = tiny
+    model = UserModel.load(path)
+    windows = build_windows(load_collection(second))
+    result = evaluate(model, windows)
+    assert result.windows == len(windows)
+    assert result.standard == pytest.approx(float(np.mean(windows.target == windows.measured)))
+    assert result.table.counts.sum() == int(np.sum(windows.target != A["null"]))
+    assert 0 <= result.replaced <= 1 and 0 <= result.interface_aware <= 1
+    # Nothing replaced at epsilon 0: the IA map is then the standard map.
+    never = evaluate(model, windows, epsilon=1e-12)
+    assert never.replaced == 0 and never.interface_aware == never.standard
+    assert never.correct_confident == 0 and never.wrong_confident == 0
+    tail = held_out(build_windows(load_collection(first)))
+    assert 0.15 < len(tail) / len(build_windows(load_collection(first))) < 0.21
+
+
+@pytest.mark.slow
+def test_the_evaluate_command_prints_table_ii_and_writes_the_plot(
+    tiny: tuple[Path, Path, Path], tmp_path: Path
+) -> None:
+    first, second, model = tiny
+    png = tmp_path / "fig7.png"
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "assistio.cli", "evaluate", *args],
+                              capture_output=True, text=True, timeout=120)  # fmt: skip
+
+    result = run(str(model), str(second), "--whole", "--plot", str(png))
+    assert result.returncode == 0, result.stderr
+    out = result.stdout
+    assert "standard map" in out and "interface-aware map" in out and "every window" in out
+    assert all(a in out for a in OUTPUTS) and "wrong-confident" in out
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    tail = run(str(model), str(first))
+    assert tail.returncode == 0 and "last 20 %" in tail.stdout
+    wrong = run(str(second), str(first))  # a collection is not a model
+    assert wrong.returncode == 1 and wrong.stderr.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_ia_eval_quick_prints_the_per_user_table() -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "assistio_sims.cli", "ia-eval", "--quick", "--seeds", "1",
+         "--severity", "mild", "--epochs", "1"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    out = result.stdout
+    assert "std acc" in out and "IA acc" in out and "wrong-conf" in out
+    assert out.count("PASS") + out.count("FAIL") == 3 and "all       mean" in out
