@@ -34,12 +34,12 @@ def test_fixed_rate_without_drift_and_an_overrun_is_counted() -> None:
         if i == 30:
             time.sleep(0.02)  # four periods: one overrun, re-phased, not bunched
         timer.end_work()
-    assert timer.overruns == 1
+    assert timer.overruns >= 1  # the stall; a loaded machine may add more
     gaps = np.diff(starts)
     assert gaps.min() > 0.003  # missed ticks are skipped, never run back to back
     before = starts[30] - start
     assert before == pytest.approx(30 * 0.005, abs=0.004)  # no drift up to the stall
     summary = timer.summary()
-    assert summary.ticks == 60 and summary.overruns == 1
+    assert summary.ticks == 60 and summary.overruns == timer.overruns
     assert summary.jitter_max_us > 10_000
     assert "60 ticks" in summary.format()

@@ -367,6 +367,30 @@ def test_local_control_refuses_programs_and_motion(emu: UR5eEmulator) -> None:
     d.close()
 
 
+def test_script_port_cuts_programs_by_their_blocks(emu: UR5eEmulator) -> None:
+    nested = (
+        "def driver_loop():\n"
+        "  thread watchdog():\n    while True:\n      sync()\n    end\n  end\n"
+        "  # a comment: end\n"
+        "  if True:\n    sync()\n  else:\n    sync()\n  end\n"
+        "end\n"
+    )
+    with socket.create_connection(("127.0.0.1", emu.script_port)) as s:
+        for i in range(0, len(nested), 7):  # arrives in pieces
+            s.sendall(nested[i : i + 7].encode())
+            time.sleep(0.001)
+    assert eventually(lambda: emu.controller.runtime_state == 2)
+    program = emu.controller.program
+    assert program is not None and program.name == "driver_loop" and program.text == nested
+    with socket.create_connection(("127.0.0.1", emu.script_port)) as s:
+        s.sendall(b"sec setup():\n  set_payload(1.0)\nend\n")
+    assert eventually(lambda: "secondary program 'setup' run" in emu.controller.events)
+    assert emu.controller.runtime_state == 2  # a secondary program runs beside it
+    with socket.create_connection(("127.0.0.1", emu.script_port)) as s:
+        s.sendall(b"stopj(2.0)\n")
+    assert eventually(lambda: emu.controller.runtime_state == 1)  # replaced, so stopped
+
+
 # Register semantics of the control script --------------------------------------------------
 
 

@@ -217,14 +217,14 @@ def cmd_collect(args: argparse.Namespace) -> int:
     finally:
         screen.close()
     meta = default_meta(device=device, source=args.interface, seed=seed, sets=settings.sets)
-    if interrupted and not args.keep_partial:
+    if interrupted and (not args.keep_partial or not len(recorder)):
         print("assistio: interrupted; nothing saved (--keep-partial keeps it)", file=sys.stderr)
         return EXIT_SIGINT
     if interrupted:
         meta["partial"] = True
     path = recorder.save(out, meta)
     missed = sum(not r.completed for r in task.results)
-    print(f"{path}: {len(recorder)} samples, {recorder.arrays()['t'][-1]:.0f} s, "
+    print(f"{path}: {len(recorder)} samples, {len(recorder) / settings.rate_hz:.0f} s, "
           f"{len(task.results) - missed} prompts done, {missed} missed")  # fmt: skip
     return EXIT_SIGINT if interrupted else 0
 
