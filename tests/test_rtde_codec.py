@@ -6,12 +6,12 @@ from __future__ import annotations
 import struct
 
 import pytest
-from assistio_ur import rtde
-from assistio_ur.rtde import PacketType, Recipe
-from assistio_ur.script import ScriptProtocol, control_script
 
 from assistio import devices
 from assistio.errors import ProtocolError
+from assistio_ur import rtde
+from assistio_ur.rtde import PacketType, Recipe
+from assistio_ur.script import ScriptProtocol, control_script
 
 SAMPLES: dict[str, rtde.Value] = {
     "DOUBLE": -1.25e-3,

@@ -17,9 +17,6 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from assistio_ur.client import RTDEClient
-from assistio_ur.driver import UR5e, UR5eConfig
-from assistio_ur.faults import EmergencyStop, LocalControl, ProtectiveStop
 
 from assistio import config
 from assistio.errors import DeviceFault
@@ -28,6 +25,9 @@ from assistio.messages import ArmCommand, JointCommand, Twist
 from assistio.runner import EXIT_ERROR, Runner
 from assistio.sim import SimContext
 from assistio_sims.ur import UR5eEmulator, UR5eEmulatorConfig
+from assistio_ur.client import RTDEClient
+from assistio_ur.driver import UR5e, UR5eConfig
+from assistio_ur.faults import EmergencyStop, LocalControl, ProtectiveStop
 
 EPHEMERAL = {"rtde_port": 0, "dashboard_port": 0, "script_port": 0}
 

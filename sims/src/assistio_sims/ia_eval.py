@@ -130,7 +130,7 @@ def main(severities: Sequence[str] = SEVERITIES, seeds: int = 5, *, epochs: int 
     print(format_report(results))
     print(f"total {time.perf_counter() - started:.0f} s")
     if plot_path is not None:
-        labels = [(f"{r.severity[:3]}-{r.seed}", r.evaluation.standard,
+        labels = [(f"{r.severity}-{r.seed}", r.evaluation.standard,
                    r.evaluation.interface_aware) for r in results]  # fmt: skip
         print(f"plot: {plot(labels, plot_path, 'Simulated users: mapping accuracy')}")
     return 0 if not check or all(ok for ok, _ in verdict(results)) else 1
