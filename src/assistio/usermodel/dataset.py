@@ -266,27 +266,32 @@ def training_arrays(
     *,
     seed: int = 0,
     measured_previous: float = 0.5,
+    previous: IntArray | None = None,
     balance: bool = True,
     noise: float = 0.01,
 ) -> TrainingArrays:
-    """Non-null windows, the previous action partly swapped for the measured one, balanced.
+    """Non-null windows with a previous action, balanced.
 
-    At run time the previous action is the one the filter executed, which is the measured
-    action whenever the model was unsure; a model that only ever saw the intended one
-    learns to copy it and locks onto its own output. So a `measured_previous` share of the
-    windows carry the standard map's previous action instead (seeded).
+    Without `previous`, a `measured_previous` share of the windows (seeded) carry the
+    standard map's previous action and the rest the intended one. Neither is what the
+    filter feeds back, its own executed action, so closed-loop training passes that as
+    `previous` (one ACTIONS index per window, from `evaluation.closed_loop`).
 
     With `balance`, the rarer hard actions are upsampled to the count of the most frequent
     output, each copy with Gaussian noise (std `noise`) on ρ, as the paper does.
     """
     rng = np.random.default_rng([seed, 11])
-    windows = windows.non_null()
-    swap = rng.random(len(windows)) < measured_previous
-    previous = np.where(swap, windows.previous_measured, windows.previous)
+    keep = windows.target != NULL
+    if previous is None:
+        swap = rng.random(int(keep.sum())) < measured_previous
+        chosen = np.where(swap, windows.previous_measured[keep], windows.previous[keep])
+    else:
+        chosen = np.asarray(previous, np.int64)[keep]
+    windows = windows.select(keep)
     pressure, y = windows.pressure, TO_OUTPUT[windows.target]
     if balance and len(y):
-        pressure, previous, y = _upsample_hard(pressure, previous, y, rng, noise)
-    return TrainingArrays(encode(pressure, previous), y.astype(np.int64))
+        pressure, chosen, y = _upsample_hard(pressure, chosen, y, rng, noise)
+    return TrainingArrays(encode(pressure, chosen), y.astype(np.int64))
 
 
 def _upsample_hard(

@@ -141,8 +141,14 @@ def held_out(windows: Windows, *, whole: bool = False) -> Windows:
     return windows if whole else split_by_time(windows, 0.8)[1]
 
 
-def evaluate(model: UserModel, windows: Windows, epsilon: float | None = None) -> Evaluation:
-    """Score the standard map and Algorithm 1 (previous executed action) on `windows`."""
+def closed_loop(model: UserModel, windows: Windows,
+                epsilon: float | None = None) -> tuple[Decision, Ints]:  # fmt: skip
+    """Algorithm 1 run over `windows` in time order, fed its own executed actions.
+
+    Returns the decisions and the previous action each window was given: what the filter
+    would have fed the model there. Each stretch of consecutive samples (split by breaks
+    or a split's edge) starts from the standard map's previous action.
+    """
     epsilon = model.epsilon if epsilon is None else epsilon
     decisions = [
         assist(model.predict(windows.pressure, previous), windows.measured, epsilon)
@@ -151,6 +157,16 @@ def evaluate(model: UserModel, windows: Windows, epsilon: float | None = None) -
     restart = np.ones(len(windows), bool)
     restart[1:] = np.diff(windows.end) != 1  # a break or the edge of the split
     ran = run_sequence(decisions, restart, windows.previous_measured)
+    previous = np.empty(len(windows), np.int64)
+    previous[1:] = ran.executed[:-1]
+    previous[restart] = windows.previous_measured[restart]
+    return ran, previous
+
+
+def evaluate(model: UserModel, windows: Windows, epsilon: float | None = None) -> Evaluation:
+    """Score the standard map and Algorithm 1 (previous executed action) on `windows`."""
+    epsilon = model.epsilon if epsilon is None else epsilon
+    ran, _ = closed_loop(model, windows, epsilon)
     target = windows.target.astype(np.int64)
     prompted = TO_OUTPUT[target] >= 0
     table = confidence_table(
