@@ -17,5 +17,5 @@ PIP=("$VENV/bin/python" -m pip install --quiet --disable-pip-version-check)
 if [ "${ASSISTIO_WITH_TORCH:-1}" = "1" ]; then
   "${PIP[@]}" "torch==2.13.0"
 fi
-"${PIP[@]}" -e "$ROOT[test]" -e "$ROOT/sims" -e "$ROOT/plugins/assistio-breeze" -e "$ROOT/plugins/assistio-ur" "$@"
+"${PIP[@]}" -e "$ROOT[test]" -e "$ROOT/sims" -e "$ROOT/plugins/assistio-breeze" -e "$ROOT/plugins/assistio-ur" -e "$ROOT/plugins/assistio-kinova" "$@"
 export PATH="$VENV/bin:$PATH"

@@ -52,6 +52,15 @@ class KinematicsSpec(_Strict):
     urdf: str
     base_frame: str
     tool_frame: str
+    # The controlled joints, in URDF order; any other joint (e.g. a hand's fingers) is locked
+    # at its zero, clipped into its limits. None: every joint of the URDF is controlled.
+    joints: list[str] | None = Field(default=None, min_length=1)
+
+    @model_validator(mode="after")
+    def _distinct_joints(self) -> KinematicsSpec:
+        if self.joints is not None and len(set(self.joints)) != len(self.joints):
+            raise ValueError("joints lists a joint more than once")
+        return self
 
 
 class LimitsSpec(_Strict):
@@ -87,6 +96,11 @@ class _DeviceFile(_Strict):
                 raise ValueError(f"[{table}] is required for kind = 'arm'")
             if present and not is_arm:
                 raise ValueError(f"[{table}] is only allowed for kind = 'arm'")
+        joints = self.kinematics.joints if self.kinematics is not None else None
+        if joints is not None and self.limits is not None:
+            nj, nv = len(joints), len(self.limits.joint_velocity)
+            if nj != nv:
+                raise ValueError(f"[kinematics] joints has {nj} names but joint_velocity {nv}")
         return self
 
 

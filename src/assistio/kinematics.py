@@ -6,6 +6,7 @@ interface filter means the same thing on every arm, wherever the URDF root is.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,14 @@ class KinematicModel:
     does not allocate pinocchio workspaces.
     """
 
-    def __init__(self, urdf: Path, tool_frame: str, base_frame: str | None = None) -> None:
+    def __init__(
+        self,
+        urdf: Path,
+        tool_frame: str,
+        base_frame: str | None = None,
+        joints: Sequence[str] | None = None,
+    ) -> None:
+        """``joints`` names the controlled joints (default: all); the others are locked."""
         urdf = Path(urdf).resolve()
         try:
             self.model: pin.Model = pin.buildModelFromUrdf(str(urdf))
@@ -36,6 +44,8 @@ class KinematicModel:
         except (RuntimeError, ValueError, OSError) as exc:
             raise ConfigurationError(f"{urdf}: cannot build kinematic model: {exc}") from None
         self.urdf = urdf
+        if joints is not None:
+            self._lock_all_but(list(joints))
         self.data: pin.Data = self.model.createData()
         if self.model.nq != self.model.nv:
             raise ConfigurationError(
@@ -62,13 +72,38 @@ class KinematicModel:
         desc = devices.load(device) if isinstance(device, str) else device
         if desc.kinematics is None or desc.urdf is None:
             raise ConfigurationError(f"device {desc.name!r} is not an arm: it has no [kinematics]")
-        km = cls(desc.urdf, desc.kinematics.tool_frame, desc.kinematics.base_frame)
+        spec = desc.kinematics
+        km = cls(desc.urdf, spec.tool_frame, spec.base_frame, spec.joints)
         if desc.limits is not None and len(desc.limits.joint_velocity) != km.dof:
             raise ConfigurationError(
                 f"{desc.path / devices.DESCRIPTION_FILE}: [limits] joint_velocity: "
                 f"{len(desc.limits.joint_velocity)} values but {desc.urdf.name} has {km.dof} joints"
             )
         return km
+
+    def _lock_all_but(self, joints: list[str]) -> None:
+        """Reduce the model to ``joints``, locking every other joint at 0 clipped into its limits.
+
+        A hand's fingers, say, stay in the URDF (and in the collision model, at the locked
+        pose) without becoming degrees of freedom of the arm.
+        """
+        names = list(self.model.names)[1:]
+        missing = [j for j in joints if j not in names]
+        if missing:
+            raise ConfigurationError(
+                f"{self.urdf}: no joint {missing[0]!r} to control; joints: {', '.join(names)}"
+            )
+        if [n for n in names if n in joints] != joints:
+            raise ConfigurationError(f"{self.urdf}: list the controlled joints in URDF order")
+        locked = [self.model.getJointId(n) for n in names if n not in joints]
+        if not locked:
+            return
+        reference = np.clip(
+            pin.neutral(self.model), self.model.lowerPositionLimit, self.model.upperPositionLimit
+        )
+        self.model, self.collision_model = pin.buildReducedModel(
+            self.model, self.collision_model, locked, reference
+        )
 
     # -- frames -----------------------------------------------------------------------------
 

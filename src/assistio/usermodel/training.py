@@ -26,6 +26,7 @@ from assistio.usermodel.dataset import (
     split_by_time,
     training_arrays,
 )
+from assistio.usermodel.evaluation import closed_loop
 from assistio.usermodel.model import IntentGRU, interface_aware_loss
 from assistio.usermodel.runtime import Scores, UserModel, score
 
@@ -57,6 +58,12 @@ class TrainingConfig:
     holdout: float = 0.2
     validation: float = 0.15
     measured_previous: float = 0.5
+    #: Closed-loop rounds after the first pass (DAgger): run Algorithm 1 with the model
+    #: over the training windows, add them with the previous action it executed, and train
+    #: on, because at run time the model is fed its own output, mistakes included.
+    rounds: int = 3
+    #: At most, per closed-loop round (early stopping as in the first pass).
+    round_epochs: int = 8
     noise: float = 0.01
     seed: int = 0
     #: A GRU this small gains little from more threads, and on a busy machine extra
@@ -71,6 +78,9 @@ class Progress:
     train_loss: float
     validation_loss: float
     best: bool
+    #: 0 for the first pass, then the closed-loop round.
+    round: int = 0
+    rounds: int = 0
 
 
 @dataclass(frozen=True)
@@ -148,21 +158,58 @@ def _fit(
     config: TrainingConfig,
     progress: Callable[[Progress], None] | None,
 ) -> tuple[IntentGRU, int]:
-    train_set = _tensors(training_arrays(
+    """A first pass on intended/measured previous actions, then the closed-loop rounds.
+
+    Each round adds the training windows with the previous action the current model
+    executed (the DAgger aggregate: earlier rounds stay, so the model does not forget
+    the states its earlier self got into) and validates in closed loop too, so early
+    stopping judges the model as the filter will use it.
+    """
+    pool = [training_arrays(
         fit, seed=config.seed, measured_previous=config.measured_previous, noise=config.noise
-    ))  # fmt: skip
+    )]  # fmt: skip
     val_set = _tensors(training_arrays(
         validation, seed=config.seed + 1, measured_previous=config.measured_previous,
         balance=False,
     ))  # fmt: skip
     net = IntentGRU(config.hidden, config.layers, config.dropout)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    order = torch.Generator().manual_seed(config.seed)
+    epochs = 0
+    for round_ in range(config.rounds + 1):
+        if round_:
+            model = _runtime(net, config)
+            pool.append(training_arrays(
+                fit, seed=config.seed + 2 * round_, previous=closed_loop(model, fit)[1],
+                noise=config.noise,
+            ))  # fmt: skip
+            val_set = _tensors(training_arrays(
+                validation, previous=closed_loop(model, validation)[1], balance=False
+            ))  # fmt: skip
+        train_set = _tensors(_concatenate(pool))
+        limit = config.round_epochs if round_ else config.epochs
+        epochs += _pass(net, optimiser, train_set, val_set, config, order, limit,
+                        lambda e, t, v, b, r=round_, n=limit: progress and progress(
+                            Progress(e, n, t, v, b, r, config.rounds)))  # fmt: skip
+    return net.eval(), epochs
+
+
+def _pass(
+    net: IntentGRU,
+    optimiser: torch.optim.Optimizer,
+    train_set: tuple[torch.Tensor, torch.Tensor],
+    val_set: tuple[torch.Tensor, torch.Tensor],
+    config: TrainingConfig,
+    order: torch.Generator,
+    limit: int,
+    report: Callable[[int, float, float, bool], object],
+) -> int:
+    """Up to `limit` epochs with early stopping; leaves `net` at its best validation epoch."""
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimiser, factor=config.lr_factor, patience=config.lr_patience
     )
-    order = torch.Generator().manual_seed(config.seed)
     best, best_state, stale, epoch = float("inf"), copy.deepcopy(net.state_dict()), 0, 0
-    for epoch in range(1, config.epochs + 1):
+    for epoch in range(1, limit + 1):
         train_loss = _epoch(net, optimiser, train_set, config, order)
         val_loss = _validation_loss(net, val_set, config)
         scheduler.step(val_loss)
@@ -171,12 +218,26 @@ def _fit(
             best, best_state, stale = val_loss, copy.deepcopy(net.state_dict()), 0
         else:
             stale += 1
-        if progress is not None:
-            progress(Progress(epoch, config.epochs, train_loss, val_loss, improved))
+        report(epoch, train_loss, val_loss, improved)
         if stale >= config.patience:
             break
     net.load_state_dict(best_state)
-    return net.eval(), epoch
+    return epoch
+
+
+def _runtime(net: IntentGRU, config: TrainingConfig) -> UserModel:
+    """The numpy runtime of the current weights: what the filter would run."""
+    tensors = {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}
+    meta = modelfile.describe(
+        hidden=config.hidden, layers=config.layers, dropout=config.dropout,
+        epsilon=config.epsilon, training={},
+    )  # fmt: skip
+    return UserModel(modelfile.ModelFile(tensors, meta))
+
+
+def _concatenate(arrays: list[TrainingArrays]) -> TrainingArrays:
+    return TrainingArrays(np.concatenate([a.x for a in arrays]),
+                          np.concatenate([a.y for a in arrays]))  # fmt: skip
 
 
 def _tensors(arrays: TrainingArrays) -> tuple[torch.Tensor, torch.Tensor]:
