@@ -17,6 +17,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+
+from assistio import config, devices
+from assistio.errors import DeviceFault, DeviceNotFoundError, ProtocolError
+from assistio.frame import Frame
+from assistio.messages import ArmCommand, GripperCommand, JointCommand, Twist
+from assistio.runner import EXIT_OK, Runner
+from assistio.sim import SimContext
 from assistio_kinova import sdk
 from assistio_kinova.driver import ENV_VAR, Jaco, JacoConfig
 from assistio_kinova.errors import (
@@ -29,13 +36,6 @@ from assistio_kinova.errors import (
 )
 from assistio_kinova.sdk import HandMode, PositionType
 from assistio_kinova.units import FingerScale, degrees, radians, values
-
-from assistio import config
-from assistio.errors import DeviceFault, DeviceNotFoundError, ProtocolError
-from assistio.frame import Frame
-from assistio.messages import ArmCommand, GripperCommand, JointCommand, Twist
-from assistio.runner import EXIT_OK, Runner
-from assistio.sim import SimContext
 from assistio_sims.kinova import KinovaEmulator, KinovaEmulatorConfig
 
 # A fake SDK library ---------------------------------------------------------------------------
@@ -168,6 +168,12 @@ def test_every_sdk_code_has_a_name_and_a_driver_error_kind() -> None:
     unknown = error_for("SendBasicTrajectory", 4242)
     assert isinstance(unknown, KinovaDeviceFault) and unknown.code == 4242
     assert "returned 4242 (unknown code 4242)" in str(unknown)
+
+
+def test_the_code_table_agrees_with_the_device_description() -> None:
+    protocol = devices.load("kinova-j2s7s300").protocol
+    described = {v: k for k, v in protocol.items() if k.isupper() and k != "NO_ERROR_KINOVA"}
+    assert described and all(CODES[code][0] == name for code, name in described.items())
 
 
 @pytest.mark.parametrize(
