@@ -69,7 +69,11 @@ class Identity:
 
 @dataclass(frozen=True, slots=True)
 class Snapshot:
-    """One cycle's readings in SDK units: degrees, deg/s, N·m, A, metres, rad, finger units."""
+    """One cycle's readings in SDK units: degrees, deg/s, N·m, A, metres, rad, finger units.
+
+    `command` is the angular setpoint of the next cycle (deg); `twist_command` the
+    Cartesian velocity being executed, if any.
+    """
 
     angles: list[float]
     velocities: list[float]
@@ -97,8 +101,8 @@ class _Point:
     started: float | None = field(default=None)
 
 
-def _parse(point: sdk.TrajectoryPoint) -> _Point | int:
-    """The point, or the return code that rejects it."""
+def _parse(point: sdk.TrajectoryPoint, *, advance: bool) -> _Point | int:
+    """The point, or the return code that rejects it; only advanced points carry limits."""
     pos = point.Position
     try:
         kind = PositionType(pos.Type)
@@ -123,7 +127,7 @@ def _parse(point: sdk.TrajectoryPoint) -> _Point | int:
         hand=int(pos.HandMode),
         fingers=np.array(sdk.fingers(pos.Fingers)),
         speed_limits=(float(lim.speedParameter1), float(lim.speedParameter2))
-        if point.LimitationsActive
+        if advance and point.LimitationsActive
         else None,
     )
 
@@ -175,7 +179,6 @@ class EmulatedJaco:
         self.unplugged = False
         self.fault: int | None = None
         self._stall_until = 0.0
-        self.cycles = 0
         self.consumed = 0
         self.error: BaseException | None = None
         self._snapshot = self._take(world.state(), np.zeros(model.dof), None)
@@ -208,7 +211,6 @@ class EmulatedJaco:
             self._move_fingers(state.gripper)
             self.world.set_joint_velocity(dq, max_age=self.max_age)
             self._snapshot = self._take(state, dq, twist)
-            self.cycles += 1
 
     def _current(self, now: float) -> _Point | None:
         """The point this cycle executes: an unfinished one, else the next from the FIFO."""
@@ -288,7 +290,7 @@ class EmulatedJaco:
             velocities=np.degrees(measured[arm]).tolist(),
             torques=gravity[arm].tolist(),
             currents=(np.abs(gravity[arm]) * _AMPS_PER_NM).tolist(),
-            command=np.degrees(dq[arm]).tolist(),
+            command=np.degrees(q[arm] + dq[arm] * self.period).tolist(),
             pose=[*pose.translation.tolist(), *euler_xyz(pose.rotation)],
             twist_command=[] if twist is None else twist.tolist(),
             fingers=self._fingers.tolist(),
@@ -481,13 +483,12 @@ class EmulatedJaco:
         )
 
     def _sdk_SendTrajectory(self, point: Any, advance: int) -> int:
-        del advance  # basic and advanced points are the same to this controller
         code = self._gate(motion=True)
         if code != Result.NO_ERROR_KINOVA:
             return code
         if not self.control:
             return Result.ERROR_FUNCTION_NOT_ACCESSIBLE
-        parsed = _parse(point[0])
+        parsed = _parse(point[0], advance=bool(advance))
         if isinstance(parsed, int):
             return parsed
         if len(self._fifo) + (self._active is not None) >= self.fifo_size:

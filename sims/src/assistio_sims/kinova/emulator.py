@@ -172,6 +172,7 @@ class KinovaEmulator(Simulator):
         jaco = self._jaco
         return {
             "fifo": jaco.fifo_count,
+            "points_consumed": jaco.consumed,
             "control": jaco.control,
             "fault": jaco.fault or 0,
             "unplugged": jaco.unplugged,

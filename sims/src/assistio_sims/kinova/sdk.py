@@ -13,6 +13,7 @@ from enum import IntEnum
 
 __all__ = [
     "ACTUATORS",
+    "DEVICE_TYPE_SPHERICAL_7DOF",
     "FINGERS",
     "MAX_KINOVA_DEVICE",
     "SERIAL_LENGTH",
@@ -30,6 +31,10 @@ __all__ = [
     "TrajectoryFIFO",
     "TrajectoryPoint",
     "UserPosition",
+    "actuators",
+    "cartesian",
+    "fill",
+    "fingers",
 ]
 
 ACTUATORS = 7
