@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from assistio.errors import ConfigurationError
-from assistio_sims.scene import Box, Plane, Scene, Sphere, shipped_scenes
+from assistio.scene import Box, Plane, Scene, Sphere, shipped_scenes
 
 
 def test_shipped_scenes_load_by_name() -> None:

@@ -11,9 +11,9 @@ import pytest
 
 from assistio.errors import ConfigurationError
 from assistio.kinematics import KinematicModel
+from assistio.scene import Scene
 from assistio.sim import SimContext
 from assistio_sims.collision import CollisionChecker
-from assistio_sims.scene import Scene
 from assistio_sims.world import World, WorldSim
 
 UPRIGHT = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])

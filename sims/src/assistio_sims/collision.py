@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from assistio.kinematics import KinematicModel
-from assistio_sims.scene import Box, Cylinder, Plane, Scene, SceneObject, Sphere
+from assistio.scene import Box, Cylinder, Plane, Scene, SceneObject, Sphere
 
 Pair = tuple[str, str]
 """(arm collision geometry, scene object), e.g. ("forearm_link_0", "table")."""

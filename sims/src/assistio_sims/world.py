@@ -21,9 +21,9 @@ from pydantic import Field
 from assistio.errors import ConfigurationError
 from assistio.kinematics import KinematicModel
 from assistio.plugin import PluginConfig
+from assistio.scene import Scene
 from assistio.sim import SimContext, Simulator
 from assistio_sims.collision import CollisionChecker, Pair
-from assistio_sims.scene import Scene
 
 # Falling further behind than this (a GC pause, a loaded machine) drops the lost time
 # instead of bursting through the missed steps.

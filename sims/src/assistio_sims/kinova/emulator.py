@@ -27,10 +27,10 @@ from assistio import devices
 from assistio.errors import ConfigurationError
 from assistio.kinematics import KinematicModel
 from assistio.plugin import PluginConfig
+from assistio.scene import Scene
 from assistio.sim import SimContext, Simulator
 from assistio_sims.kinova import library, sdk
 from assistio_sims.kinova.controller import EmulatedJaco, Identity
-from assistio_sims.scene import Scene
 from assistio_sims.world import World, WorldSim
 
 __all__ = ["KinovaEmulator", "KinovaEmulatorConfig"]

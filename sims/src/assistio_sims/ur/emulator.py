@@ -19,8 +19,8 @@ from assistio import devices
 from assistio.errors import ConfigurationError
 from assistio.kinematics import KinematicModel
 from assistio.plugin import PluginConfig
+from assistio.scene import Scene
 from assistio.sim import SimContext, Simulator
-from assistio_sims.scene import Scene
 from assistio_sims.ur.controller import EmulatedController
 from assistio_sims.ur.dashboard import Dashboard
 from assistio_sims.ur.modes import RobotMode

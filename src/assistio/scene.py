@@ -1,4 +1,7 @@
-"""Scenes for the world simulator: named primitive objects placed in the world frame.
+"""Scenes: named primitive objects placed in the arm's world frame.
+
+The world simulator collides the arm with them, and safety filters (potential fields,
+MPC constraints) keep the tool away from them, so both read the same description.
 
 A scene is a TOML file so a study can swap the obstacles around an arm without code.
 Every mistake in it is reported as a `ConfigurationError` naming the file, the object
@@ -149,8 +152,8 @@ class Scene(_Strict):
 
 
 def shipped_scenes() -> list[str]:
-    """Names of the scenes installed with assistio_sims."""
-    folder = resources.files("assistio_sims") / "scenes"
+    """Names of the scenes installed with assistio."""
+    folder = resources.files("assistio") / "scenes"
     return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
@@ -158,7 +161,7 @@ def _locate(ref: str | Path) -> Path:
     path = Path(ref)
     if isinstance(ref, Path) or path.suffix == ".toml" or len(path.parts) > 1 or path.exists():
         return path
-    shipped = resources.files("assistio_sims") / "scenes" / f"{ref}.toml"
+    shipped = resources.files("assistio") / "scenes" / f"{ref}.toml"
     if not shipped.is_file():
         known = ", ".join(shipped_scenes()) or "none"
         raise ConfigurationError(f"no shipped scene named {ref!r} (shipped: {known})")
