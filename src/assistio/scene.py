@@ -29,8 +29,8 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class _Object(_Strict):
-    """What every object shares: a name, a pose and whether it takes part in collisions."""
+class _Placed(_Strict):
+    """A named frame in the world: a position and at most one orientation."""
 
     name: str = Field(min_length=1)
     position: Vec3 = (0.0, 0.0, 0.0)
@@ -38,10 +38,9 @@ class _Object(_Strict):
     quaternion: tuple[float, float, float, float] | None = Field(
         default=None, description="x, y, z, w (pinocchio's coefficient order)"
     )
-    collide: bool = True
 
     @model_validator(mode="after")
-    def _one_orientation(self) -> _Object:
+    def _one_orientation(self) -> _Placed:
         if self.rpy is not None and self.quaternion is not None:
             raise ValueError("give either rpy or quaternion, not both")
         if self.quaternion is not None and np.linalg.norm(self.quaternion) < 1e-9:
@@ -49,7 +48,7 @@ class _Object(_Strict):
         return self
 
     def placement(self) -> pin.SE3:
-        """The object's frame in the world frame."""
+        """The frame in the world frame."""
         if self.quaternion is not None:
             x, y, z, w = self.quaternion
             rotation = pin.Quaternion(w, x, y, z).normalized().matrix()
@@ -58,6 +57,17 @@ class _Object(_Strict):
         else:
             rotation = np.eye(3)
         return pin.SE3(rotation, np.asarray(self.position, dtype=float))
+
+
+class _Object(_Placed):
+    """What every object shares: a pose, whether it collides and whether it can be picked up.
+
+    A `graspable` object's pose is only where it starts: the simulator attaches it to the
+    hand that grasps it and puts it down where it is released.
+    """
+
+    collide: bool = True
+    graspable: bool = False
 
 
 class Box(_Object):
@@ -93,7 +103,20 @@ class Plane(_Object):
     def _nonzero_normal(self) -> Plane:
         if np.linalg.norm(self.normal) < 1e-9:
             raise ValueError("normal must not be zero")
+        if self.graspable:
+            raise ValueError("a plane is unbounded and cannot be graspable")
         return self
+
+
+class Region(_Placed):
+    """A named box of space that collides with nothing, e.g. where a task wants an object."""
+
+    size: tuple[Positive, Positive, Positive]
+
+    def contains(self, point: np.ndarray | Vec3) -> bool:
+        """Whether a world point lies inside the box (faces included)."""
+        local = self.placement().actInv(np.asarray(point, dtype=float))
+        return bool(np.all(np.abs(local) <= np.asarray(self.size) / 2.0 + 1e-12))
 
 
 SceneObject = Annotated[Box | Cylinder | Sphere | Plane, Field(discriminator="shape")]
@@ -101,25 +124,28 @@ SHAPES = ("box", "cylinder", "sphere", "plane")
 
 
 class Scene(_Strict):
-    """Objects around the arm, and the (link, object) pairs allowed to touch.
+    """Objects around the arm, the (link, object) pairs allowed to touch, and named regions.
 
     `allowed_contacts` holds `[link_or_geometry, object]` pairs (fnmatch patterns), e.g.
     the base link against the floor it stands on, which would otherwise be a permanent
-    collision.
+    collision. `regions` are boxes that tasks check objects against (a target
+    compartment); they are not obstacles.
     """
 
     name: str = ""
     description: str = ""
     objects: list[SceneObject] = []
     allowed_contacts: list[tuple[str, str]] = []
+    regions: list[Region] = []
 
     @model_validator(mode="after")
     def _unique_names(self) -> Scene:
-        seen: set[str] = set()
-        for obj in self.objects:
-            if obj.name in seen:
-                raise ValueError(f"two objects are named {obj.name!r}")
-            seen.add(obj.name)
+        for kind, items in (("objects", self.objects), ("regions", self.regions)):
+            seen: set[str] = set()
+            for item in items:
+                if item.name in seen:
+                    raise ValueError(f"two {kind} are named {item.name!r}")
+                seen.add(item.name)
         return self
 
     def get(self, name: str) -> SceneObject:
@@ -127,6 +153,16 @@ class Scene(_Strict):
             if obj.name == name:
                 return obj
         raise KeyError(name)
+
+    def region(self, name: str) -> Region:
+        for region in self.regions:
+            if region.name == name:
+                return region
+        raise KeyError(name)
+
+    def graspable(self) -> list[SceneObject]:
+        """The objects a hand can pick up, in file order."""
+        return [obj for obj in self.objects if obj.graspable]
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], *, source: str = "<scene>") -> Scene:
@@ -191,13 +227,13 @@ def _describe(exc: ValidationError, data: dict[str, Any], source: str) -> str:
 def _location(loc: tuple[int | str, ...], data: dict[str, Any]) -> str:
     parts: list[str] = []
     items = list(loc)
-    if len(items) >= 2 and items[0] == "objects" and isinstance(items[1], int):
-        index = items[1]
-        objects = data.get("objects")
+    if len(items) >= 2 and items[0] in ("objects", "regions") and isinstance(items[1], int):
+        table, index = str(items[0]), items[1]
+        entries = data.get(table)
         name = None
-        if isinstance(objects, list) and index < len(objects) and isinstance(objects[index], dict):
-            name = objects[index].get("name")
-        parts.append(f"objects[{index}]" + (f" ({name!r})" if isinstance(name, str) else ""))
+        if isinstance(entries, list) and index < len(entries) and isinstance(entries[index], dict):
+            name = entries[index].get("name")
+        parts.append(f"{table}[{index}]" + (f" ({name!r})" if isinstance(name, str) else ""))
         items = items[2:]
         if items and items[0] in SHAPES:  # the discriminator's tag, not a key
             items = items[1:]

@@ -4,18 +4,22 @@ The world runs in its own thread at its own clock (1 kHz by default), independen
 any pipeline, the way a real arm's controller does: a pipeline that is slow, jittery or
 stalled sees exactly what it would see on hardware, including the arm stopping by itself
 once a velocity command is older than its `max_age`.
+
+Graspable scene objects follow the hand while it holds them (see `grasp`), and a held
+object's contacts with the scene count as collisions like the arm's own.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
-from types import TracebackType
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType, TracebackType
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 from pydantic import Field
 
 from assistio.errors import ConfigurationError
@@ -24,6 +28,7 @@ from assistio.plugin import PluginConfig
 from assistio.scene import Scene
 from assistio.sim import SimContext, Simulator
 from assistio_sims.collision import CollisionChecker, Pair
+from assistio_sims.grasp import Grasp, GraspConfig, GraspEvent
 
 # Falling further behind than this (a GC pause, a loaded machine) drops the lost time
 # instead of bursting through the missed steps.
@@ -45,6 +50,14 @@ class WorldState:
     min_distance: float
     expired_commands: int
     overruns: int
+    #: The graspable object in the hand, if any, and every graspable object's pose.
+    held: str | None = None
+    objects: Mapping[str, pin.SE3] = field(default_factory=dict)
+    grasps: int = 0
+    releases: int = 0
+    #: Per scene object: collision events (starts of contact) and seconds in contact.
+    object_collisions: Mapping[str, int] = field(default_factory=dict)
+    contact_time: Mapping[str, float] = field(default_factory=dict)
 
 
 class _Command:
@@ -72,7 +85,8 @@ class World:
 
     Positions are clamped to the URDF limits and velocities clipped per joint to the
     URDF velocity limits (actuator saturation). Contacts are checked every
-    `collision_every` steps and counted once per pair each time it starts touching.
+    `collision_every` steps and counted once per pair each time it starts touching (and
+    once per object each time anything starts touching it, with the time it is touched).
     `step` is deterministic and can be driven without the thread; `clock` is only used
     to age commands.
     """
@@ -88,6 +102,7 @@ class World:
         gripper_speed: float = 2.0,
         collision_every: int = 1,
         allowed_contacts: tuple[tuple[str, str], ...] = (),
+        grasp: GraspConfig | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if rate_hz <= 0.0:
@@ -114,6 +129,12 @@ class World:
         self._overruns = 0
         self._events = 0
         self._pair_events: dict[Pair, int] = {}
+        self._object_events: dict[str, int] = {}
+        self._contact_time: dict[str, float] = {}
+        self._checked_at = 0.0
+        self.grasp = Grasp(scene, grasp)
+        self._grasps = self._releases = 0
+        self._fk = model.model.createData() if self.grasp.objects else None
         self.checker.update(self._q)
         self._contacts = self.checker.in_contact()
         self._min_distance = self.checker.min_distance()
@@ -163,6 +184,12 @@ class World:
                 min_distance=self._min_distance,
                 expired_commands=self._expired,
                 overruns=self._overruns,
+                held=self.grasp.held,
+                objects=MappingProxyType({n: p.copy() for n, p in self.grasp.poses.items()}),
+                grasps=self._grasps,
+                releases=self._releases,
+                object_collisions=MappingProxyType(dict(self._object_events)),
+                contact_time=MappingProxyType(dict(self._contact_time)),
             )
 
     def collision_counts(self) -> dict[Pair, int]:
@@ -191,8 +218,25 @@ class World:
             self._gripper = float(np.clip(self._gripper + rate * dt, 0.0, 1.0))
             self._t += dt
             self._steps += 1
+            if self._fk is not None:
+                self._follow_hand(q)
             if self._steps % self._collision_every == 0:
                 self._check_contacts(q)
+
+    def _follow_hand(self, q: np.ndarray) -> None:
+        """Grasp, carry or release graspable objects with the tool frame."""
+        model = self.model.model
+        pin.forwardKinematics(model, self._fk, q)
+        tool = pin.updateFramePlacement(model, self._fk, self.model.tool_frame_id)
+        event = self.grasp.update(tool, self._gripper)
+        if event is GraspEvent.ATTACHED:
+            self._grasps += 1
+        elif event is GraspEvent.RELEASED:
+            self._releases += 1
+        if event is not None or self.grasp.held is not None:  # else nothing has moved
+            self.checker.hold(self.grasp.held)
+            for name, pose in self.grasp.poses.items():
+                self.checker.move(name, pose)
 
     def _check_contacts(self, q: np.ndarray) -> None:
         self.checker.update(q)
@@ -200,6 +244,12 @@ class World:
         for pair in contacts - self._contacts:
             self._pair_events[pair] = self._pair_events.get(pair, 0) + 1
             self._events += 1
+        touching = {obj for _, obj in contacts}
+        for obj in touching - {obj for _, obj in self._contacts}:
+            self._object_events[obj] = self._object_events.get(obj, 0) + 1
+        elapsed, self._checked_at = self._t - self._checked_at, self._t
+        for obj in touching:  # the interval since the last check is charged to this contact
+            self._contact_time[obj] = self._contact_time.get(obj, 0.0) + elapsed
         self._contacts = contacts
         self._min_distance = self.checker.min_distance()
 

@@ -3,7 +3,7 @@
 From the last 10 pressure samples (120 Hz) and the action this filter executed last, the
 user model infers the intended action and its normalised entropy H. When H < ε the
 inferred action is commanded, otherwise the measured one from the upstream
-`threshold-map`; a measured null always passes (see `usermodel.runtime.assist`).
+`threshold-map`; a measured null at rest always passes (see `usermodel.runtime.assist`).
 Inference is numpy (`usermodel.runtime`): torch is needed only to train.
 """
 
@@ -62,6 +62,7 @@ class InterfaceAwareMap(Filter):
         self._seq: int | None = None
         self._executed = NULL
         self._p: np.ndarray | None = None
+        self._pressure = 0.0
 
     def step(self, frame: Frame) -> None:
         if self._stream is None:
@@ -69,8 +70,8 @@ class InterfaceAwareMap(Filter):
         sample, measured = frame.sample, frame.action
         if sample is not None and (self._seq is None or sample.seq > self._seq):
             self._seq = sample.seq
-            pressure = float(sample.channels[self._index])
-            self._p = self._stream.push(pressure, self._executed)
+            self._pressure = float(sample.channels[self._index])
+            self._p = self._stream.push(self._pressure, self._executed)
         if measured is None:
             return
         m = ACTIONS.index(str(measured.label))
@@ -78,7 +79,8 @@ class InterfaceAwareMap(Filter):
             self._executed = m
             frame.annotate(self.name, measured=ACTIONS[m], inferred=None, H=None, replaced=False)
             return
-        decision = assist(self._p, m, self.epsilon)
+        assert self._model is not None
+        decision = assist(self._p, m, self.epsilon, self._model.at_rest(self._pressure))
         self._executed = int(decision.executed[0])
         if decision.replaced[0]:
             frame.action = InterfaceAction(measured.t, ACTIONS[self._executed])

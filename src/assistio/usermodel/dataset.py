@@ -40,6 +40,12 @@ FEATURES = 1 + len(ACTIONS)  # pressure + one-hot previous action
 #: The one-hot previous action is scaled to the full range of the normalised pressure.
 ACTION_SCALE = 1.0
 RATE_HZ = 120
+#: |ρ| below which the person is at rest: the standard map's zero threshold. A measured
+#: null at rest is never replaced; one in the dead band between soft and hard may be.
+REST = Thresholds.from_device("breeze").zero
+#: The training target of a window with no right output (intended null, not at rest):
+#: the loss only asks the model to be unsure there (see model.interface_aware_loss).
+NO_OUTPUT = -1
 
 FORMAT = "assistio.sip-puff-collection"
 VERSION = 1
@@ -269,8 +275,14 @@ def training_arrays(
     previous: IntArray | None = None,
     balance: bool = True,
     noise: float = 0.01,
+    null_windows: bool = True,
 ) -> TrainingArrays:
-    """Non-null windows with a previous action, balanced.
+    """The windows the filter may act on, with a previous action, balanced.
+
+    Those are the non-null windows (targets in OUTPUTS) and, with `null_windows`, the
+    null ones whose pressure is not at rest, target `NO_OUTPUT`: the filter may replace
+    their measured action (a pulse's release, a drift past soft), so the model must learn
+    to be unsure there even though null is none of its outputs.
 
     Without `previous`, a `measured_previous` share of the windows (seeded) carry the
     standard map's previous action and the rest the intended one. Neither is what the
@@ -282,13 +294,16 @@ def training_arrays(
     """
     rng = np.random.default_rng([seed, 11])
     keep = windows.target != NULL
+    if null_windows:
+        keep |= np.abs(windows.pressure[:, -1]) >= REST
     if previous is None:
         swap = rng.random(int(keep.sum())) < measured_previous
         chosen = np.where(swap, windows.previous_measured[keep], windows.previous[keep])
     else:
         chosen = np.asarray(previous, np.int64)[keep]
     windows = windows.select(keep)
-    pressure, y = windows.pressure, TO_OUTPUT[windows.target]
+    pressure, y = windows.pressure, np.where(windows.target == NULL, NO_OUTPUT,
+                                             TO_OUTPUT[windows.target])  # fmt: skip
     if balance and len(y):
         pressure, chosen, y = _upsample_hard(pressure, chosen, y, rng, noise)
     return TrainingArrays(encode(pressure, chosen), y.astype(np.int64))
@@ -301,7 +316,7 @@ def _upsample_hard(
     rng: np.random.Generator,
     noise: float,
 ) -> tuple[npt.NDArray[np.float32], IntArray, IntArray]:
-    counts = np.bincount(y, minlength=len(OUTPUTS))
+    counts = np.bincount(y[y >= 0], minlength=len(OUTPUTS))
     goal = counts.max()
     extra = [
         rng.choice(np.flatnonzero(y == c), goal - counts[c])

@@ -150,8 +150,9 @@ def closed_loop(model: UserModel, windows: Windows,
     or a split's edge) starts from the standard map's previous action.
     """
     epsilon = model.epsilon if epsilon is None else epsilon
+    rest = model.at_rest(windows.pressure[:, -1])
     decisions = [
-        assist(model.predict(windows.pressure, previous), windows.measured, epsilon)
+        assist(model.predict(windows.pressure, previous), windows.measured, epsilon, rest)
         for previous in range(len(ACTIONS))
     ]
     restart = np.ones(len(windows), bool)

@@ -62,12 +62,17 @@ def interface_aware_loss(
     the gradient sharpens a prediction when p > β/(α + β) (2/3 for α 1, β 2) and blurs it
     above ε otherwise, i.e. it teaches the model to be unsure exactly where it would be
     wrong, which is what keeps wrong predictions from replacing the measured action.
+
+    A target of -1 (`dataset.NO_OUTPUT`, an intended null the filter could replace) has
+    no cross-entropy and p = 0: only the penalty, which pushes H above ε there.
     """
     log_p = torch.log_softmax(logits, dim=-1)
     p = log_p.exp()
-    ce = nn.functional.nll_loss(log_p, target)
+    labelled = target >= 0  # NO_OUTPUT (-1): no output is right, only P applies
+    ce = (nn.functional.nll_loss(log_p[labelled], target[labelled]) if bool(labelled.any())
+          else logits.sum() * 0.0)  # fmt: skip
     confident = torch.sigmoid((epsilon - normalised_entropy(p)) / tau)
-    p_true = p.gather(1, target[:, None]).squeeze(1)
+    p_true = p.gather(1, target.clamp_min(0)[:, None]).squeeze(1) * labelled
     a_w = (confident * p_true).mean()
     penalty = (confident * (1.0 - p_true)).mean()
     return LossTerms(ce - alpha * a_w + beta * penalty, ce, a_w, penalty)

@@ -18,10 +18,19 @@ from safetensors import SafetensorError, safe_open
 from safetensors.numpy import load_file, save_file
 
 from assistio.errors import AssistioError
-from assistio.usermodel.dataset import ACTION_SCALE, ACTIONS, FEATURES, OUTPUTS, RATE_HZ, WINDOW
+from assistio.usermodel.dataset import (
+    ACTION_SCALE,
+    ACTIONS,
+    FEATURES,
+    OUTPUTS,
+    RATE_HZ,
+    REST,
+    WINDOW,
+)
 
 FORMAT = "assistio.interface-aware-model"
-VERSION = 1
+#: 2: closed-loop training, and `thresholds.rest` (a dead-band null may be replaced).
+VERSION = 2
 _HEADER_KEY = "assistio"
 
 Tensors = dict[str, npt.NDArray[np.float32]]
@@ -50,9 +59,20 @@ class ModelFile:
     def epsilon(self) -> float:
         return float(self.meta["thresholds"]["epsilon"])
 
+    @property
+    def rest(self) -> float:
+        """|ρ| below which a measured null is rest and is never replaced."""
+        return float(self.meta["thresholds"]["rest"])
+
 
 def describe(
-    *, hidden: int, layers: int, dropout: float, epsilon: float, training: dict[str, Any]
+    *,
+    hidden: int,
+    layers: int,
+    dropout: float,
+    epsilon: float,
+    training: dict[str, Any],
+    rest: float | None = None,
 ) -> dict[str, Any]:
     """The metadata of a model file for the current input specification."""
     return {
@@ -68,7 +88,7 @@ def describe(
         },
         "outputs": list(OUTPUTS),
         "architecture": {"kind": "gru", "hidden": hidden, "layers": layers, "dropout": dropout},
-        "thresholds": {"epsilon": epsilon},
+        "thresholds": {"epsilon": epsilon, "rest": REST if rest is None else rest},
         "training": training,
     }
 
@@ -121,11 +141,13 @@ def _check(path: Path, model: ModelFile) -> None:
                 f"this assistio feeds {json.dumps(expected[key])}"
             )
     try:
-        hidden, layers, epsilon = model.hidden, model.layers, model.epsilon
+        hidden, layers, epsilon, rest = model.hidden, model.layers, model.epsilon, model.rest
     except (KeyError, TypeError, ValueError):
         raise ModelFileError(f"{path}: architecture or thresholds missing in metadata") from None
     if not 0 < epsilon <= 1:
         raise ModelFileError(f"{path}: epsilon {epsilon} outside (0, 1]")
+    if not 0 <= rest < 1:
+        raise ModelFileError(f"{path}: rest {rest} outside [0, 1)")
     shapes = expected_shapes(hidden, layers)
     got = {k: tuple(v.shape) for k, v in model.tensors.items()}
     if got != shapes:

@@ -52,18 +52,23 @@ class Decision:
     replaced: npt.NDArray[np.bool_]
 
 
-def assist(probabilities: Array, measured: npt.ArrayLike, epsilon: float) -> Decision:
+def assist(probabilities: Array, measured: npt.ArrayLike, epsilon: float,
+           at_rest: npt.ArrayLike | None = None) -> Decision:  # fmt: skip
     """Command the inferred action where H < ε, else the measured one (Algorithm 1).
 
-    A measured null is never replaced: the model has no null output (it learned only which
-    action a non-null signal means), so it may correct an action but never create one
-    while the person is at rest.
+    A measured null is kept while the person is at rest (`at_rest`; default: every
+    measured null): the model has no null output, so it may correct an action but never
+    create one from rest. A null in the standard map's dead band between soft and hard
+    is not rest (the person is pressing past soft), so there the model may decide.
     """
     p = np.atleast_2d(probabilities)
     measured = np.asarray(measured, np.int64).reshape(len(p))
+    rest = measured == NULL
+    if at_rest is not None:
+        rest &= np.asarray(at_rest, bool).reshape(len(p))
     inferred = FROM_OUTPUT[np.argmax(p, axis=-1)]
     entropy = normalised_entropy(p)
-    replaced = (entropy < epsilon) & (measured != NULL)
+    replaced = (entropy < epsilon) & ~rest
     return Decision(inferred, entropy, np.where(replaced, inferred, measured), replaced)
 
 
@@ -114,6 +119,7 @@ class UserModel:
     def __init__(self, model: modelfile.ModelFile) -> None:
         self.meta = model.meta
         self.epsilon = model.epsilon
+        self.rest = model.rest
         self.layout = _Layout(model.hidden, model.layers)
         t = model.tensors
         self._gates = [
@@ -144,6 +150,10 @@ class UserModel:
 
     def stream(self) -> Stream:
         return Stream(self)
+
+    def at_rest(self, pressure: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+        """|ρ| below the standard map's zero threshold the model was trained with."""
+        return np.abs(np.asarray(pressure, np.float64)) < self.rest
 
 
 class _Engine:
@@ -284,6 +294,7 @@ def score(model: UserModel, windows: Windows, epsilon: float | None = None) -> S
         model.predict(windows.pressure, windows.previous),
         windows.measured,
         model.epsilon if epsilon is None else epsilon,
+        model.at_rest(windows.pressure[:, -1]),
     )
     target = windows.target.astype(np.int64)
     correct = decision.inferred == target
