@@ -252,6 +252,12 @@ def test_objects_that_do_not_collide_are_left_out(tmp_path: Path) -> None:
     assert out[2] == -0.05 and note["nearest"] is None
 
 
+def test_graspable_objects_do_not_repel_unless_asked(tmp_path: Path) -> None:
+    cup = {**box_below(0.01, "cup"), "graspable": True}
+    assert make(tmp_path, cup).obstacles == []  # the hand must be able to reach it
+    assert make(tmp_path, cup, repel_graspable=True).obstacles == ["cup"]
+
+
 @pytest.mark.parametrize("kind", ["sphere", "slab"])
 def test_the_output_never_moves_towards_the_object_more_than_the_input(
     tmp_path: Path, kind: str

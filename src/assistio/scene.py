@@ -1,7 +1,9 @@
 """Scenes: named primitive objects placed in the arm's world frame.
 
 The world simulator collides the arm with them, and safety filters (potential fields,
-MPC constraints) keep the tool away from them, so both read the same description.
+MPC constraints) keep the tool away from them, so both read the same description. A
+graspable object (a cup) starts where the scene puts it and moves once picked up; named
+regions are boxes a task checks positions against (the compartment the cup goes in).
 
 A scene is a TOML file so a study can swap the obstacles around an arm without code.
 Every mistake in it is reported as a `ConfigurationError` naming the file, the object

@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import pinocchio as pin
@@ -30,6 +31,7 @@ from assistio.sim import SimContext, Simulator
 from assistio_sims.world import WorldSim, WorldState
 
 _JOIN_TIMEOUT = 5.0
+_N = TypeVar("_N", int, float)
 
 
 class Outcome(Enum):
@@ -68,6 +70,10 @@ class AdlResult:
     @property
     def total_contact_time(self) -> float:
         return sum(self.contact_time.values())
+
+
+def _xyz(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def tilt_deg(pose: pin.SE3) -> float:
@@ -125,11 +131,11 @@ class AdlTask:
         elapsed = state.t - start.t
         pose = state.objects[self.obj]
         outcome, reason = Outcome.RUNNING, ""
-        if state.releases > last.releases and state.held != self.obj:
-            outcome, reason = self._judge_release(pose)
-        elif elapsed >= self.time_limit:
+        if elapsed >= self.time_limit:  # a release seen only after the limit is too late
             outcome, reason = Outcome.TIMEOUT, f"not done within {self.time_limit:g} s"
             elapsed = self.time_limit
+        elif state.releases > last.releases and state.held != self.obj:
+            outcome, reason = self._judge_release(pose)
         if state.held == self.obj:
             self._carried_z = float(pose.translation[2])
         self._result = AdlResult(
@@ -138,7 +144,7 @@ class AdlTask:
             collisions=_since(state.object_collisions, start.object_collisions),
             contact_time=_since(state.contact_time, start.contact_time),
             grasps=state.grasps - start.grasps,
-            position=(float(pose.translation[0]), float(pose.translation[1]), float(pose.translation[2])),
+            position=_xyz(pose.translation),
             tilt_deg=tilt_deg(pose),
             reason=reason,
         )
@@ -169,7 +175,7 @@ class AdlTask:
         }
 
 
-def _since(now: dict[str, Any] | Any, then: dict[str, Any] | Any) -> dict[str, Any]:
+def _since(now: Mapping[str, _N], then: Mapping[str, _N]) -> dict[str, _N]:
     """Per-object counters accumulated since the start, leaving out objects never touched."""
     return {k: v - then.get(k, 0) for k, v in now.items() if v != then.get(k, 0)}
 

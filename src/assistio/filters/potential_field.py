@@ -32,9 +32,9 @@ points of the hand.
 `scene` is a shipped scene name, or a `.toml` path relative to the pipeline file (the
 folder comes from `StageContext.sim.base_dir`; without a sim context only absolute paths
 work). It is the world's scene, in the arm's base frame (the twist's frame), read once
-in `setup`: objects are static. Objects with `collide = false`, and those named by
-`ignore` (fnmatch patterns: the table the arm stands on, a cup about to be grasped),
-repel nothing.
+in `setup`: objects are static. Objects with `collide = false`, graspable objects
+(they move, and the hand must reach them; `repel_graspable = true` changes that), and
+those named by `ignore` (fnmatch patterns, e.g. the table the arm stands on) repel nothing.
 """
 
 from __future__ import annotations
@@ -81,6 +81,8 @@ class PotentialFieldConfig(PluginConfig):
     radius: Annotated[float, Field(ge=0)] = 0.04
     #: Scene objects that never repel (names or fnmatch patterns); each must match one.
     ignore: tuple[str, ...] = ()
+    #: Whether graspable objects (the cup) repel too; by default the hand may reach them.
+    repel_graspable: bool = False
 
     @field_validator("scene")
     @classmethod
@@ -208,7 +210,8 @@ class PotentialFieldSafety(Filter):
         sphere = coal.Sphere(self.settings.radius)
         obstacles = []
         for obj in scene.objects:
-            if not obj.collide or any(fnmatchcase(obj.name, p) for p in self.settings.ignore):
+            skipped = not obj.collide or (obj.graspable and not self.settings.repel_graspable)
+            if skipped or any(fnmatchcase(obj.name, p) for p in self.settings.ignore):
                 continue
             placement = obj.placement()
             transform = coal.Transform3s(placement.rotation, placement.translation)

@@ -276,18 +276,22 @@ def training_arrays(
     balance: bool = True,
     noise: float = 0.01,
     null_windows: bool = True,
+    random_previous: float = 0.0,
 ) -> TrainingArrays:
     """The windows the filter may act on, with a previous action, balanced.
 
     Those are the non-null windows (targets in OUTPUTS) and, with `null_windows`, the
-    null ones whose pressure is not at rest, target `NO_OUTPUT`: the filter may replace
-    their measured action (a pulse's release, a drift past soft), so the model must learn
-    to be unsure there even though null is none of its outputs.
+    null ones the standard map gets right in its dead band (a pulse's release), target
+    `NO_OUTPUT`: the filter may replace their measured null, and any replacement would
+    be wrong, so the model must learn to be unsure there though null is not an output.
 
     Without `previous`, a `measured_previous` share of the windows (seeded) carry the
     standard map's previous action and the rest the intended one. Neither is what the
     filter feeds back, its own executed action, so closed-loop training passes that as
     `previous` (one ACTIONS index per window, from `evaluation.closed_loop`).
+
+    A `random_previous` share of them get a uniformly random previous action instead, so
+    the model learns that the fed-back action can be wrong and the pressure must decide.
 
     With `balance`, the rarer hard actions are upsampled to the count of the most frequent
     output, each copy with Gaussian noise (std `noise`) on ρ, as the paper does.
@@ -295,12 +299,15 @@ def training_arrays(
     rng = np.random.default_rng([seed, 11])
     keep = windows.target != NULL
     if null_windows:
-        keep |= np.abs(windows.pressure[:, -1]) >= REST
+        keep |= (windows.measured == NULL) & (np.abs(windows.pressure[:, -1]) >= REST)
     if previous is None:
         swap = rng.random(int(keep.sum())) < measured_previous
         chosen = np.where(swap, windows.previous_measured[keep], windows.previous[keep])
     else:
         chosen = np.asarray(previous, np.int64)[keep]
+    if random_previous > 0:
+        wrong = rng.random(len(chosen)) < random_previous
+        chosen = np.where(wrong, rng.integers(0, len(ACTIONS), len(chosen)), chosen)
     windows = windows.select(keep)
     pressure, y = windows.pressure, np.where(windows.target == NULL, NO_OUTPUT,
                                              TO_OUTPUT[windows.target])  # fmt: skip

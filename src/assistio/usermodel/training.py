@@ -64,6 +64,9 @@ class TrainingConfig:
     rounds: int = 3
     #: At most, per closed-loop round (early stopping as in the first pass).
     round_epochs: int = 8
+    #: Share of training windows with a random previous action (see training_arrays).
+    random_previous: float = 0.0
+    null_windows: bool = True
     noise: float = 0.01
     seed: int = 0
     #: A GRU this small gains little from more threads, and on a busy machine extra
@@ -166,11 +169,12 @@ def _fit(
     stopping judges the model as the filter will use it.
     """
     pool = [training_arrays(
-        fit, seed=config.seed, measured_previous=config.measured_previous, noise=config.noise
+        fit, seed=config.seed, measured_previous=config.measured_previous, noise=config.noise,
+        random_previous=config.random_previous, null_windows=config.null_windows,
     )]  # fmt: skip
     val_set = _tensors(training_arrays(
         validation, seed=config.seed + 1, measured_previous=config.measured_previous,
-        balance=False,
+        balance=False, null_windows=config.null_windows,
     ))  # fmt: skip
     net = IntentGRU(config.hidden, config.layers, config.dropout)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
@@ -181,10 +185,12 @@ def _fit(
             model = _runtime(net, config)
             pool.append(training_arrays(
                 fit, seed=config.seed + 2 * round_, previous=closed_loop(model, fit)[1],
-                noise=config.noise,
+                noise=config.noise, random_previous=config.random_previous,
+                null_windows=config.null_windows,
             ))  # fmt: skip
             val_set = _tensors(training_arrays(
-                validation, previous=closed_loop(model, validation)[1], balance=False
+                validation, previous=closed_loop(model, validation)[1], balance=False,
+                null_windows=config.null_windows,
             ))  # fmt: skip
         train_set = _tensors(_concatenate(pool))
         limit = config.round_epochs if round_ else config.epochs
