@@ -116,6 +116,32 @@ def test_a_confident_mistake_locks_in_and_a_measured_null_is_kept() -> None:
     np.testing.assert_array_equal(table.counts[soft], [1, 0, 0, 0])
 
 
+def test_closed_loop_reports_the_fed_back_action() -> None:
+    """`closed_loop` gives each window the action executed before it, as the filter does."""
+    from assistio.usermodel import modelfile
+    from assistio.usermodel.dataset import WINDOW, Windows
+    from assistio.usermodel.evaluation import closed_loop
+    from assistio.usermodel.runtime import UserModel
+
+    shapes = modelfile.expected_shapes(4, 1)
+    tensors = {name: np.zeros(shape, np.float32) for name, shape in shapes.items()}
+    tensors["head.bias"] = np.array([0.0, 12.0, 0.0, 0.0], np.float32)  # sure: soft-sip
+    meta = modelfile.describe(hidden=4, layers=1, dropout=0.0, epsilon=0.1, training={})
+    model = UserModel(modelfile.ModelFile(tensors, meta))
+    last = np.array([0.1, 0.4, 0.0, -0.1], np.float32)  # soft, dead band, rest, soft
+    measured = np.array([A["soft-sip"], A["null"], A["null"], A["soft-puff"]], np.int8)
+    windows = Windows(
+        pressure=np.repeat(last[:, None], WINDOW, axis=1),
+        previous=measured, previous_measured=np.array([A["null"]] * 3 + [A["hard-sip"]], np.int8),
+        target=measured, measured=measured, end=np.array([20, 21, 22, 40]),
+    )  # fmt: skip
+    ran, previous = closed_loop(model, windows)
+    # The dead-band null is replaced, the null at rest kept; the last window starts a new
+    # stretch (a break) and is fed the standard map's previous action.
+    assert [ACTIONS[a] for a in ran.executed] == ["soft-sip", "soft-sip", "null", "soft-sip"]
+    assert [ACTIONS[a] for a in previous] == ["null", "soft-sip", "soft-sip", "hard-sip"]
+
+
 def test_the_plot_is_a_png_with_a_bar_pair_per_user(tmp_path: Path) -> None:
     path = plot([("mild-0", 0.8, 0.95), ("severe-0", 0.6, 0.9)], tmp_path / "fig7.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
@@ -137,7 +163,8 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
     folder = tmp_path_factory.mktemp("evaluation")
     first = save_session(folder / "s0.npz", "moderate", 3, session=0, settings=settings)
     second = save_session(folder / "s1.npz", "moderate", 3, session=1, settings=settings)
-    config = dataclasses.replace(TrainingConfig(), hidden=12, layers=1, epochs=3, lr=3e-3)
+    config = dataclasses.replace(TrainingConfig(), hidden=12, layers=1, epochs=3, lr=3e-3,
+                                 rounds=1, round_epochs=1)  # fmt: skip
     result = train(simulated_session("moderate", 3, 0, settings), config)
     model = modelfile.save(folder / "model.safetensors", result.model)
     return first, second, model

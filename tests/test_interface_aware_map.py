@@ -98,6 +98,16 @@ def test_never_replaces_a_measured_null(tmp_path: Path) -> None:
     assert frames[-1].annotations["ia"]["replaced"] is False
 
 
+def test_replaces_a_dead_band_null_when_confident(tmp_path: Path) -> None:
+    """Past the soft band the person is pressing, not resting: the model may decide."""
+    stage = make_filter(constant_model(tmp_path / "sure.safetensors", SURE_HARD_SIP))
+    frames = [frame(k, S.NULL, pressure=0.4) for k in range(WINDOW + 2)]
+    for f in frames:
+        stage.step(f)
+    assert frames[-1].action.label == S.HARD_SIP
+    assert frames[-1].annotations["ia"]["replaced"] is True
+
+
 def test_epsilon_override_and_relative_model_path(tmp_path: Path) -> None:
     constant_model(tmp_path / "sure.safetensors", SURE_HARD_SIP)
     stage = make_filter(tmp_path / "sure.safetensors", epsilon=1e-6)

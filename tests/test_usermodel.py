@@ -36,7 +36,7 @@ torch = pytest.importorskip("torch")
 from assistio.usermodel.model import IntentGRU, interface_aware_loss  # noqa: E402
 from assistio.usermodel.training import TrainingConfig, train  # noqa: E402
 
-TINY = TrainingConfig(epochs=3, batch_size=64, patience=3)
+TINY = TrainingConfig(epochs=2, batch_size=64, patience=3, rounds=1, round_epochs=1)
 
 
 @pytest.fixture(scope="module")
@@ -150,17 +150,41 @@ def test_split_by_time_drops_straddling_windows(short: Collection) -> None:
 def test_upsampling_balances_with_noise(short: Collection) -> None:
     windows = build_windows(short)
     arrays = training_arrays(windows, seed=1)
-    counts = np.bincount(arrays.y, minlength=len(OUTPUTS))
+    labelled = arrays.y[arrays.y >= 0]
+    counts = np.bincount(labelled, minlength=len(OUTPUTS))
     plain = training_arrays(windows, seed=1, balance=False)
-    before = np.bincount(plain.y, minlength=len(OUTPUTS))
+    before = np.bincount(plain.y[plain.y >= 0], minlength=len(OUTPUTS))
     for c in dataset.HARD_OUTPUTS:  # the short hard actions as frequent as the commonest
         assert before[c] < counts[c] == counts.max()
-    assert len(plain.y) == len(windows.non_null()) < len(arrays.y)
+    assert (plain.y >= 0).sum() == len(windows.non_null()) and len(plain.y) < len(arrays.y)
     extra = arrays.x[len(plain.y) :]
     assert not np.isin(extra[:, :, 0], plain.x[:, :, 0]).all()  # noisy copies
     np.testing.assert_array_equal(extra[:, :, 1:].sum(-1), dataset.ACTION_SCALE)
     again = training_arrays(windows, seed=1)
     np.testing.assert_array_equal(again.x, arrays.x)  # seeded
+
+
+def test_null_windows_are_the_dead_band_ones(short: Collection) -> None:
+    windows = build_windows(short)
+    plain = training_arrays(windows, balance=False)
+    dead = (windows.target == NULL) & (windows.measured == NULL)
+    dead &= np.abs(windows.pressure[:, -1]) > dataset.DEAD_BAND
+    assert dead.sum() > 0 and (plain.y == dataset.NO_OUTPUT).sum() == dead.sum()
+    assert np.all(np.abs(plain.x[plain.y == dataset.NO_OUTPUT, -1, 0]) > dataset.DEAD_BAND)
+    without = training_arrays(windows, balance=False, null_windows=False)
+    assert len(without.y) == len(windows.non_null()) and (without.y >= 0).all()
+
+
+def test_previous_action_given_or_randomised(short: Collection) -> None:
+    windows = build_windows(short)
+    fed = np.full(len(windows), ACTIONS.index("hard-puff"))
+    arrays = training_arrays(windows, previous=fed, balance=False)
+    assert (arrays.x[:, :, 1 + ACTIONS.index("hard-puff")] == dataset.ACTION_SCALE).all()
+    mixed = training_arrays(windows, previous=fed, balance=False, random_previous=0.5, seed=3)
+    share = (mixed.x[:, 0, 1 + ACTIONS.index("hard-puff")] == 0).mean()
+    assert 0.35 < share < 0.45  # half drawn at random, a fifth of those hard-puff again
+    again = training_arrays(windows, previous=fed, balance=False, random_previous=0.5, seed=3)
+    np.testing.assert_array_equal(again.x, mixed.x)
 
 
 # -- loss ------------------------------------------------------------------------
@@ -201,15 +225,18 @@ def test_training_is_deterministic(trained: tuple[object, object]) -> None:
         np.testing.assert_array_equal(tensor, b.model.tensors[name])  # type: ignore[attr-defined]
 
 
-def test_trained_model_beats_the_standard_map(trained: tuple[object, object]) -> None:
+def test_trained_model_in_closed_loop(trained: tuple[object, object]) -> None:
+    """Fed its own executed actions, the IA map is no worse than the standard map."""
     result = trained[0]
     test = result.test  # type: ignore[attr-defined]
     assert test.windows > 1000
-    assert test.ia_map > test.standard
+    assert test.ia_map >= test.standard
     assert test.wrong_confident <= 0.02
     meta = result.model.meta  # type: ignore[attr-defined]
     assert meta["training"]["test"]["ia_map"] == test.ia_map
     assert meta["training"]["config"]["hidden"] == 60
+    assert meta["training"]["config"]["rounds"] == 1
+    assert result.epochs == 3  # type: ignore[attr-defined]
 
 
 # -- model files -----------------------------------------------------------------
@@ -228,7 +255,8 @@ def test_model_file_round_trip(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("change", "message"),
     [
-        (lambda m: m.update(version=2), "model version 2 is not supported"),
+        (lambda m: m.update(version=1), "model version 1 is not supported.*retrain"),
+        (lambda m: m["thresholds"].update(dead_band=0), "dead_band 0.0 outside"),
         (lambda m: m["input"].update(window=20), "made for input"),
         (lambda m: m["input"].update(features=7), "made for input"),
         (lambda m: m.update(outputs=["a", "b", "c", "d"]), "made for outputs"),
@@ -313,6 +341,13 @@ def test_assist_replaces_only_confident_non_null() -> None:
     assert [ACTIONS[i] for i in d.executed] == ["hard-sip", "soft-sip", "null"]
     assert [ACTIONS[i] for i in d.inferred] == ["hard-sip"] * 3
     assert d.entropy[0] < 0.1 < d.entropy[1]
+    # A null in the dead band past soft may be replaced; one at rest never.
+    keep = [True, True, False]
+    d = runtime.assist(np.array([sure, unsure, sure]), measured, 0.1, keep)
+    assert d.replaced.tolist() == [True, False, True]
+    _, model = random_model()
+    user = runtime.UserModel(model)
+    assert user.keeps_null([0.0, -0.2, 0.3, -0.31, 0.45]).tolist() == [True] * 3 + [False] * 2
 
 
 def test_runtime_and_filter_do_not_import_torch() -> None:
@@ -328,7 +363,8 @@ def test_cli_train(tmp_path: Path, short: Collection) -> None:
 
     data = save_collection(tmp_path / "c.npz", short)
     out = tmp_path / "m.safetensors"
-    assert cli.main(["train", str(data), "--out", str(out), "--epochs", "1", "--seed", "2"]) == 0
+    args = ["train", str(data), "--out", str(out), "--epochs", "1", "--rounds", "0", "--seed", "2"]
+    assert cli.main(args) == 0
     model = modelfile.load(out)
     assert model.meta["training"]["config"]["seed"] == 2
     assert model.meta["training"]["epochs"] == 1

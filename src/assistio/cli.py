@@ -240,7 +240,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         return _fail("training needs torch: pip install 'assistio[train]'", EXIT_ERROR)
     defaults = TrainingConfig()
     config = TrainingConfig(
-        epochs=args.epochs or defaults.epochs, seed=args.seed if args.seed is not None else 0
+        epochs=args.epochs or defaults.epochs,
+        rounds=defaults.rounds if args.rounds is None else args.rounds,
+        seed=args.seed if args.seed is not None else 0,
     )
     bar = _TrainBar(enabled=sys.stderr.isatty() or args.progress)
     result = train(collection, config, progress=bar.update)
@@ -254,12 +256,13 @@ def cmd_train(args: argparse.Namespace) -> int:
                 f"correct-confident {100 * scores.correct_confident:.1f} %, "
                 f"wrong-confident {100 * scores.wrong_confident:.2f} %, "
                 f"IA-map {100 * scores.ia_map:.1f} % vs standard map {100 * scores.standard:.1f} %"
+            " (closed loop)"
             )
     return 0
 
 
 class _TrainBar:
-    """`epoch 12/40 [#####.....] val -0.512 best` redrawn in place on stderr."""
+    """`round 1/3 epoch 12/40 [#####.....] val -0.512 best` redrawn in place on stderr."""
 
     def __init__(self, enabled: bool, width: int = 30) -> None:
         self.enabled, self.width, self.drawn = enabled, width, False
@@ -269,8 +272,9 @@ class _TrainBar:
             return
         filled = round(self.width * p.epoch / p.epochs)
         mark = " best" if p.best else ""
+        stage = f"round {p.round}/{p.rounds} " if p.rounds else ""
         line = (
-            f"epoch {p.epoch}/{p.epochs} [{'#' * filled}{'.' * (self.width - filled)}] "
+            f"{stage}epoch {p.epoch}/{p.epochs} [{'#' * filled}{'.' * (self.width - filled)}] "
             f"train {p.train_loss:.3f} val {p.validation_loss:.3f}{mark}"
         )
         print(f"\r\x1b[2K{line}", end="", file=sys.stderr, flush=True)
@@ -353,7 +357,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train an interface-aware user model on a collection file")
     p.add_argument("data", help="collection file from `assistio collect`")
     p.add_argument("--out", required=True, metavar="MODEL", help="model file to write")
-    p.add_argument("--epochs", type=int, metavar="N", help="at most N epochs (early stopping)")
+    p.add_argument("--epochs", type=int, metavar="N",
+                   help="at most N epochs in the first pass (early stopping)")  # fmt: skip
+    p.add_argument("--rounds", type=int, metavar="R",
+                   help="closed-loop rounds after the first pass (default: 1)")  # fmt: skip
     p.add_argument("--seed", type=int, metavar="S", help="seed of the whole training (0)")
     p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
     p.set_defaults(func=cmd_train)

@@ -129,11 +129,42 @@ def run_ia_eval(args: argparse.Namespace) -> int:
                         jobs=args.jobs, plot_path=args.plot, check=args.check)  # fmt: skip
 
 
+def add_adl(subparsers: Subparsers) -> None:
+    from assistio_sims.operators.sip_puff import Severity
+
+    parser = subparsers.add_parser(
+        "adl",
+        help="a simulated sip/puff user does the ADL shelf task (Std-Map) on the Jaco",
+        description="Run the ADL pipeline until the task is judged (or times out); print "
+        "outcome, time, collisions and mode switches. Exits 0 when the run worked, "
+        "whatever the outcome.",
+    )
+    parser.add_argument("pipeline", nargs="?", help="pipeline file (default: the shipped one)")
+    parser.add_argument("--severity", choices=[s.value for s in Severity], help="user profile")
+    parser.add_argument("--seed", type=int, help="operator seed")
+    parser.add_argument("--time-limit", type=float, metavar="S", help="task time limit (s)")
+    parser.add_argument("--record", metavar="PATH", help="record every frame to this MCAP file")
+    parser.set_defaults(run=run_adl)
+
+
+def run_adl(args: argparse.Namespace) -> int:
+    from assistio_sims import adl_run
+
+    return adl_run.main(
+        args.pipeline or adl_run.PIPELINE,
+        severity=args.severity,
+        seed=args.seed,
+        time_limit=args.time_limit,
+        record=args.record,
+    )
+
+
 SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     add_confusion,
     add_reach,
     add_collect,
     add_ia_eval,
+    add_adl,
 ]
 
 

@@ -32,7 +32,7 @@ WRONG_CONFIDENT_MAX = 1.0  # %
 CORRECT_CONFIDENT_MIN = 90.0  # %
 #: --quick: a short session and a small, briefly trained model; checks the plumbing only.
 QUICK_SETTINGS = TaskSettings(sets=8, familiarisation_s=0.0, break_s=5.0)
-QUICK_MODEL = {"hidden": 16, "layers": 1, "epochs": 2}
+QUICK_MODEL = {"hidden": 16, "layers": 1, "epochs": 2, "round_epochs": 1}
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
 From the last 10 pressure samples (120 Hz) and the action this filter executed last, the
 user model infers the intended action and its normalised entropy H. When H < ε the
 inferred action is commanded, otherwise the measured one from the upstream
-`threshold-map`; a measured null at rest always passes (see `usermodel.runtime.assist`).
+`threshold-map`; a measured null passes unless it lies in the dead band past soft (see
+`usermodel.runtime.assist`).
 Inference is numpy (`usermodel.runtime`): torch is needed only to train.
 """
 
@@ -80,7 +81,7 @@ class InterfaceAwareMap(Filter):
             frame.annotate(self.name, measured=ACTIONS[m], inferred=None, H=None, replaced=False)
             return
         assert self._model is not None
-        decision = assist(self._p, m, self.epsilon, self._model.at_rest(self._pressure))
+        decision = assist(self._p, m, self.epsilon, self._model.keeps_null(self._pressure))
         self._executed = int(decision.executed[0])
         if decision.replaced[0]:
             frame.action = InterfaceAction(measured.t, ACTIONS[self._executed])

@@ -6,9 +6,10 @@ last `WINDOW` pressure samples (κ = 9) with the previous interface-level action
 every row as a one-hot 5-vector scaled into the range of ρ: a 10 × 6 input.
 
 Outputs are the four non-null actions (`OUTPUTS`), as in the paper's output of size 4 and
-its Table II: a null prompt has no pressure pattern to learn (the rest between prompts),
-so windows whose intended action is null are left out of training. The filter therefore
-never turns a measured null into an action (see `runtime.assist`).
+its Table II: a null prompt has no pressure pattern to learn (the rest between prompts).
+The filter therefore never turns a measured null at rest into an action; only a null in
+the standard map's dead band past soft may be replaced (see `runtime.assist`), so the
+intended-null windows there are trained to be uncertain (`NO_OUTPUT`).
 """
 
 from __future__ import annotations
@@ -40,9 +41,10 @@ FEATURES = 1 + len(ACTIONS)  # pressure + one-hot previous action
 #: The one-hot previous action is scaled to the full range of the normalised pressure.
 ACTION_SCALE = 1.0
 RATE_HZ = 120
-#: |ρ| below which the person is at rest: the standard map's zero threshold. A measured
-#: null at rest is never replaced; one in the dead band between soft and hard may be.
-REST = Thresholds.from_device("breeze").zero
+#: |ρ| above which a measured null is the standard map's dead band between soft and hard
+#: (its soft_max): the person is pressing past soft, not resting, so the filter may
+#: replace it. Every other measured null is kept.
+DEAD_BAND = Thresholds.from_device("breeze").soft_max
 #: The training target of a window with no right output (intended null, not at rest):
 #: the loss only asks the model to be unsure there (see model.interface_aware_loss).
 NO_OUTPUT = -1
@@ -299,7 +301,7 @@ def training_arrays(
     rng = np.random.default_rng([seed, 11])
     keep = windows.target != NULL
     if null_windows:
-        keep |= (windows.measured == NULL) & (np.abs(windows.pressure[:, -1]) >= REST)
+        keep |= (windows.measured == NULL) & (np.abs(windows.pressure[:, -1]) > DEAD_BAND)
     if previous is None:
         swap = rng.random(int(keep.sum())) < measured_previous
         chosen = np.where(swap, windows.previous_measured[keep], windows.previous[keep])

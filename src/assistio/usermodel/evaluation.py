@@ -150,7 +150,7 @@ def closed_loop(model: UserModel, windows: Windows,
     or a split's edge) starts from the standard map's previous action.
     """
     epsilon = model.epsilon if epsilon is None else epsilon
-    rest = model.at_rest(windows.pressure[:, -1])
+    rest = model.keeps_null(windows.pressure[:, -1])
     decisions = [
         assist(model.predict(windows.pressure, previous), windows.measured, epsilon, rest)
         for previous in range(len(ACTIONS))
@@ -162,6 +162,42 @@ def closed_loop(model: UserModel, windows: Windows,
     previous[1:] = ran.executed[:-1]
     previous[restart] = windows.previous_measured[restart]
     return ran, previous
+
+
+@dataclass(frozen=True)
+class Scores:
+    """How a model does in closed loop, as a few numbers (training metadata, tuning).
+
+    `correct_confident` and `wrong_confident` are the paper's A_w and P over the prompted
+    windows; `ia_map` and `standard` the two maps' accuracy over every window.
+    """
+
+    windows: int
+    accuracy: float
+    correct_confident: float
+    wrong_confident: float
+    ia_map: float
+    standard: float
+
+
+def score(model: UserModel, windows: Windows, epsilon: float | None = None) -> Scores:
+    """Scores of Algorithm 1 run over `windows` with `model`, fed its executed actions."""
+    epsilon = model.epsilon if epsilon is None else epsilon
+    if len(windows) == 0:
+        return Scores(0, *(float("nan"),) * 5)
+    ran, _ = closed_loop(model, windows, epsilon)
+    target = windows.target.astype(np.int64)
+    prompted = TO_OUTPUT[target] >= 0
+    correct = (ran.inferred == target)[prompted]
+    confident = (ran.entropy < epsilon)[prompted]
+    return Scores(
+        windows=len(windows),
+        accuracy=accuracy(target[prompted], ran.inferred[prompted]),
+        correct_confident=float((correct & confident).mean()) if prompted.any() else np.nan,
+        wrong_confident=float((~correct & confident).mean()) if prompted.any() else np.nan,
+        ia_map=accuracy(target, ran.executed),
+        standard=accuracy(target, windows.measured),
+    )
 
 
 def evaluate(model: UserModel, windows: Windows, epsilon: float | None = None) -> Evaluation:

@@ -21,15 +21,15 @@ from assistio.errors import AssistioError
 from assistio.usermodel.dataset import (
     ACTION_SCALE,
     ACTIONS,
+    DEAD_BAND,
     FEATURES,
     OUTPUTS,
     RATE_HZ,
-    REST,
     WINDOW,
 )
 
 FORMAT = "assistio.interface-aware-model"
-#: 2: closed-loop training, and `thresholds.rest` (a dead-band null may be replaced).
+#: 2: closed-loop training and `thresholds.dead_band` (a dead-band null may be replaced).
 VERSION = 2
 _HEADER_KEY = "assistio"
 
@@ -60,9 +60,9 @@ class ModelFile:
         return float(self.meta["thresholds"]["epsilon"])
 
     @property
-    def rest(self) -> float:
-        """|ρ| below which a measured null is rest and is never replaced."""
-        return float(self.meta["thresholds"]["rest"])
+    def dead_band(self) -> float:
+        """|ρ| above which a measured null is the map's dead band, not rest."""
+        return float(self.meta["thresholds"]["dead_band"])
 
 
 def describe(
@@ -72,7 +72,7 @@ def describe(
     dropout: float,
     epsilon: float,
     training: dict[str, Any],
-    rest: float | None = None,
+    dead_band: float = DEAD_BAND,
 ) -> dict[str, Any]:
     """The metadata of a model file for the current input specification."""
     return {
@@ -88,7 +88,7 @@ def describe(
         },
         "outputs": list(OUTPUTS),
         "architecture": {"kind": "gru", "hidden": hidden, "layers": layers, "dropout": dropout},
-        "thresholds": {"epsilon": epsilon, "rest": REST if rest is None else rest},
+        "thresholds": {"epsilon": epsilon, "dead_band": dead_band},
         "training": training,
     }
 
@@ -141,13 +141,14 @@ def _check(path: Path, model: ModelFile) -> None:
                 f"this assistio feeds {json.dumps(expected[key])}"
             )
     try:
-        hidden, layers, epsilon, rest = model.hidden, model.layers, model.epsilon, model.rest
+        hidden, layers, epsilon = model.hidden, model.layers, model.epsilon
+        dead_band = model.dead_band
     except (KeyError, TypeError, ValueError):
         raise ModelFileError(f"{path}: architecture or thresholds missing in metadata") from None
     if not 0 < epsilon <= 1:
         raise ModelFileError(f"{path}: epsilon {epsilon} outside (0, 1]")
-    if not 0 <= rest < 1:
-        raise ModelFileError(f"{path}: rest {rest} outside [0, 1)")
+    if not 0 < dead_band < 1:
+        raise ModelFileError(f"{path}: dead_band {dead_band} outside (0, 1)")
     shapes = expected_shapes(hidden, layers)
     got = {k: tuple(v.shape) for k, v in model.tensors.items()}
     if got != shapes:

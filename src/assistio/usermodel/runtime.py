@@ -29,7 +29,6 @@ from assistio.usermodel.dataset import (
     NULL,
     OUTPUTS,
     WINDOW,
-    Windows,
 )
 
 DTYPE = np.float32
@@ -53,19 +52,19 @@ class Decision:
 
 
 def assist(probabilities: Array, measured: npt.ArrayLike, epsilon: float,
-           at_rest: npt.ArrayLike | None = None) -> Decision:  # fmt: skip
+           keep_null: npt.ArrayLike | None = None) -> Decision:  # fmt: skip
     """Command the inferred action where H < ε, else the measured one (Algorithm 1).
 
-    A measured null is kept while the person is at rest (`at_rest`; default: every
-    measured null): the model has no null output, so it may correct an action but never
-    create one from rest. A null in the standard map's dead band between soft and hard
-    is not rest (the person is pressing past soft), so there the model may decide.
+    A measured null is kept where `keep_null` (default: everywhere): the model has no
+    null output, so it may correct an action but never create one from rest. A null in
+    the standard map's dead band between soft and hard (`UserModel.keeps_null` is False)
+    is not rest, the person is pressing past soft, so there the model may decide.
     """
     p = np.atleast_2d(probabilities)
     measured = np.asarray(measured, np.int64).reshape(len(p))
     rest = measured == NULL
-    if at_rest is not None:
-        rest &= np.asarray(at_rest, bool).reshape(len(p))
+    if keep_null is not None:
+        rest &= np.asarray(keep_null, bool).reshape(len(p))
     inferred = FROM_OUTPUT[np.argmax(p, axis=-1)]
     entropy = normalised_entropy(p)
     replaced = (entropy < epsilon) & ~rest
@@ -119,7 +118,7 @@ class UserModel:
     def __init__(self, model: modelfile.ModelFile) -> None:
         self.meta = model.meta
         self.epsilon = model.epsilon
-        self.rest = model.rest
+        self.dead_band = model.dead_band
         self.layout = _Layout(model.hidden, model.layers)
         t = model.tensors
         self._gates = [
@@ -151,9 +150,9 @@ class UserModel:
     def stream(self) -> Stream:
         return Stream(self)
 
-    def at_rest(self, pressure: npt.ArrayLike) -> npt.NDArray[np.bool_]:
-        """|ρ| below the standard map's zero threshold the model was trained with."""
-        return np.abs(np.asarray(pressure, np.float64)) < self.rest
+    def keeps_null(self, pressure: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+        """Where a measured null must pass: |ρ| not beyond the soft band (see `assist`)."""
+        return np.abs(np.asarray(pressure, np.float64)) <= self.dead_band
 
 
 class _Engine:
@@ -267,43 +266,3 @@ class Stream:
         self._count = max(0, k - WINDOW + 1)
         for pressure in replay:
             self._step(pressure)
-
-
-@dataclass(frozen=True)
-class Scores:
-    """How a model does on non-null windows, given the intended previous action (Fig. 7).
-
-    Fractions of windows: `correct_confident` and `wrong_confident` are the paper's A_w and
-    P (H < ε); `ia_map` is the accuracy of Algorithm 1's output, `standard` the map's.
-    """
-
-    windows: int
-    accuracy: float
-    correct_confident: float
-    wrong_confident: float
-    ia_map: float
-    standard: float
-
-
-def score(model: UserModel, windows: Windows, epsilon: float | None = None) -> Scores:
-    """Scores of `model` on the non-null windows (the paper's offline evaluation)."""
-    windows = windows.non_null()
-    if len(windows) == 0:
-        return Scores(0, *(float("nan"),) * 5)
-    decision = assist(
-        model.predict(windows.pressure, windows.previous),
-        windows.measured,
-        model.epsilon if epsilon is None else epsilon,
-        model.at_rest(windows.pressure[:, -1]),
-    )
-    target = windows.target.astype(np.int64)
-    correct = decision.inferred == target
-    confident = decision.entropy < (model.epsilon if epsilon is None else epsilon)
-    return Scores(
-        windows=len(windows),
-        accuracy=float(correct.mean()),
-        correct_confident=float((correct & confident).mean()),
-        wrong_confident=float((~correct & confident).mean()),
-        ia_map=float((decision.executed == target).mean()),
-        standard=float((windows.measured == target).mean()),
-    )

@@ -1,5 +1,11 @@
 """Train a user model from a collection (paper Table I); needs torch (`assistio[train]`).
 
+At run time the filter feeds the model its own previously executed action, so after a
+first pass on the intended and measured previous actions, closed-loop rounds (DAgger)
+run Algorithm 1 over the training windows and train on with the previous action it
+actually executed, mistakes included: a model that only ever saw a correct previous
+action copies it and locks onto its own errors.
+
 Seeded and deterministic: the seed drives the split-independent parts (previous-action
 swaps, upsampling noise, weight init, batch order, dropout), torch runs deterministic
 algorithms on a fixed number of threads, so one seed on one machine gives one model.
@@ -26,9 +32,9 @@ from assistio.usermodel.dataset import (
     split_by_time,
     training_arrays,
 )
-from assistio.usermodel.evaluation import closed_loop
+from assistio.usermodel.evaluation import Scores, closed_loop, score
 from assistio.usermodel.model import IntentGRU, interface_aware_loss
-from assistio.usermodel.runtime import Scores, UserModel, score
+from assistio.usermodel.runtime import UserModel
 
 
 @dataclass(frozen=True)
@@ -47,9 +53,9 @@ class TrainingConfig:
     tau: float = 0.02
     lr_factor: float = 0.8
     lr_patience: int = 2
-    #: At most; early stopping usually ends sooner. 30 keeps a 7-minute session under
-    #: 5 minutes of training on one core.
-    epochs: int = 30
+    #: At most, in the first pass; early stopping usually ends sooner. With the closed-loop
+    #: round this keeps a 7-minute session under 5 minutes of training on one core.
+    epochs: int = 20
     batch_size: int = 64
     #: Early stopping: epochs without a better validation loss.
     patience: int = 5
@@ -61,11 +67,13 @@ class TrainingConfig:
     #: Closed-loop rounds after the first pass (DAgger): run Algorithm 1 with the model
     #: over the training windows, add them with the previous action it executed, and train
     #: on, because at run time the model is fed its own output, mistakes included.
-    rounds: int = 3
+    rounds: int = 1
     #: At most, per closed-loop round (early stopping as in the first pass).
-    round_epochs: int = 8
-    #: Share of training windows with a random previous action (see training_arrays).
-    random_previous: float = 0.0
+    round_epochs: int = 6
+    #: Share of training windows with a random previous action: the fed-back action can
+    #: be wrong, and a model that trusts it blindly locks onto its own mistakes.
+    random_previous: float = 0.2
+    #: Train the intended-null windows of the dead band to be uncertain (NO_OUTPUT).
     null_windows: bool = True
     noise: float = 0.01
     seed: int = 0
@@ -132,12 +140,9 @@ def train(
         raise ValueError("the collection has too few prompted samples to train on")
     with _deterministic(config.seed, config.threads):
         net, epochs = _fit(fit, validation, config, progress)
+    runtime = _runtime(net, config)
     tensors = {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}
-    meta = modelfile.describe(
-        hidden=config.hidden, layers=config.layers, dropout=config.dropout,
-        epsilon=config.epsilon, training={},
-    )  # fmt: skip
-    runtime = UserModel(modelfile.ModelFile(tensors, meta))
+    meta = runtime.meta
     val_scores = score(runtime, validation)
     test_scores = score(runtime, test) if len(test.non_null()) else None
     seconds = time.perf_counter() - started
@@ -193,10 +198,7 @@ def _fit(
                 null_windows=config.null_windows,
             ))  # fmt: skip
         train_set = _tensors(_concatenate(pool))
-        limit = config.round_epochs if round_ else config.epochs
-        epochs += _pass(net, optimiser, train_set, val_set, config, order, limit,
-                        lambda e, t, v, b, r=round_, n=limit: progress and progress(
-                            Progress(e, n, t, v, b, r, config.rounds)))  # fmt: skip
+        epochs += _pass(net, optimiser, train_set, val_set, config, order, round_, progress)
     return net.eval(), epochs
 
 
@@ -207,10 +209,11 @@ def _pass(
     val_set: tuple[torch.Tensor, torch.Tensor],
     config: TrainingConfig,
     order: torch.Generator,
-    limit: int,
-    report: Callable[[int, float, float, bool], object],
+    round_: int,
+    progress: Callable[[Progress], None] | None,
 ) -> int:
-    """Up to `limit` epochs with early stopping; leaves `net` at its best validation epoch."""
+    """Epochs with early stopping; leaves `net` at its best validation epoch."""
+    limit = config.round_epochs if round_ else config.epochs
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimiser, factor=config.lr_factor, patience=config.lr_patience
     )
@@ -224,7 +227,8 @@ def _pass(
             best, best_state, stale = val_loss, copy.deepcopy(net.state_dict()), 0
         else:
             stale += 1
-        report(epoch, train_loss, val_loss, improved)
+        if progress is not None:
+            progress(Progress(epoch, limit, train_loss, val_loss, improved, round_, config.rounds))
         if stale >= config.patience:
             break
     net.load_state_dict(best_state)
