@@ -17,7 +17,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from assistio import __version__, config, devices, hid, logs, registry
+from assistio import __version__, config, devices, hid, logs, registry, study
 from assistio.errors import AssistioError, ConfigurationError, DeviceNotFoundError
 from assistio.pipeline import check_chain
 from assistio.plugin import PluginConfig
@@ -79,12 +79,20 @@ def cmd_check(args: argparse.Namespace) -> int:
         print(f"  sim {sim.name} ({sim.plugin})")
     for warning in report.warnings:
         print(f"  warning: {warning}")
+    plan = study.create(pipeline)
+    if plan is not None:
+        print(f"  study {plan.name}")
+        for line in plan.check(pipeline):
+            print(f"    {line}")
     return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     pipeline = config.load(args.file)
     check_chain(pipeline)
+    plan = study.create(pipeline)
+    if plan is not None:  # the study runs its conditions, each an ordinary run
+        return plan.run(pipeline, args=args)
     status = StatusLine(enabled=None if pipeline.pipeline.status and not args.quiet else False)
     runner = Runner(pipeline, duration=args.duration, record=args.record, status=status)
     result = runner.run()
@@ -327,7 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file")
     p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser("run", help="run a pipeline")
+    p = sub.add_parser("run", help="run a pipeline, or every condition of a [study]")
     p.add_argument("file")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--record", metavar="PATH", help="record every frame to an MCAP log")

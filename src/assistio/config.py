@@ -6,9 +6,10 @@ traceback; TOML syntax errors keep tomllib's line and column.
 
 from __future__ import annotations
 
+import copy
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -95,13 +96,17 @@ class PipelineConfig:
     arm: StageConfig
     filters: tuple[StageConfig, ...]
     sims: tuple[StageConfig, ...]
+    #: `[study]`: the plugin that runs variants of this pipeline instead of running it once.
+    study: StageConfig | None = None
+    #: The parsed tables, from which a study builds its variants (see `variant`).
+    raw: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def base_dir(self) -> Path:
         return self.path.parent
 
 
-_TOP_LEVEL = {"pipeline", "interface", "filters", "arm", "safety", "record", "sim"}
+_TOP_LEVEL = {"pipeline", "interface", "filters", "arm", "safety", "record", "sim", "study"}
 
 
 def _validation_error(path: Path, where: str, exc: ValidationError) -> ConfigurationError:
@@ -208,8 +213,20 @@ def build(raw: Mapping[str, Any], path: Path) -> PipelineConfig:
         arm=_stage(path, "arm", "arm", raw["arm"], ""),
         filters=_unique_names(path, filters),
         sims=sims,
+        study=_stage(path, "study", "study", raw["study"], "") if "study" in raw else None,
+        raw=copy.deepcopy(dict(raw)),
     )
     return config
+
+
+def variant(config: PipelineConfig, raw: Mapping[str, Any]) -> PipelineConfig:
+    """Validate tables derived from `config.raw` as a plain pipeline (no `[study]`).
+
+    A study's conditions are ordinary pipelines: each is built, and named in errors, as
+    the study's file with its own changes.
+    """
+    tables = {k: v for k, v in raw.items() if k != "study"}
+    return build(tables, config.path)
 
 
 def _unique_names(path: Path, filters: tuple[StageConfig, ...]) -> tuple[StageConfig, ...]:

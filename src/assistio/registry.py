@@ -15,13 +15,14 @@ from typing import Any, Literal
 
 from assistio.errors import PluginLoadError, PluginNotFoundError
 
-Kind = Literal["interface", "arm", "filter", "sim"]
+Kind = Literal["interface", "arm", "filter", "sim", "study"]
 
 GROUPS: dict[Kind, str] = {
     "interface": "assistio.interfaces",
     "arm": "assistio.arms",
     "filter": "assistio.filters",
     "sim": "assistio.sims",
+    "study": "assistio.studies",
 }
 
 #: Where the plugins the project knows of live, for the pip hint of a missing one.
@@ -39,6 +40,7 @@ KNOWN_DISTRIBUTIONS: dict[str, str] = {
     "scripted": "assistio-sims",
     "ideal-arm": "assistio-sims",
     "world": "assistio-sims",
+    "ia-map-adl": "assistio-sims",
 }
 
 

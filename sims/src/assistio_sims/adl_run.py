@@ -7,9 +7,10 @@ how many mode switches the person made, intended and unintended.
 
 from __future__ import annotations
 
+import copy
 import signal
 import sys
-import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -69,22 +70,37 @@ def load(
     time_limit: float | None = None,
 ) -> PipelineConfig:
     """The pipeline with the user's severity and seed and the task's time limit overridden."""
-    path = Path(path)
     cfg = config.load(path)
+    if severity is None and seed is None and time_limit is None:
+        return cfg
+    raw = overridden(cfg, cfg.raw, severity=severity, seed=seed, time_limit=time_limit)
+    return config.variant(cfg, raw)
+
+
+def overridden(
+    cfg: PipelineConfig,
+    raw: Mapping[str, Any],
+    *,
+    severity: str | None = None,
+    seed: int | None = None,
+    time_limit: float | None = None,
+) -> dict[str, Any]:
+    """A copy of `raw` (tables of `cfg`) with the user and the time limit set where given.
+
+    The user and task tables are found by plugin class, so a pipeline may name them freely.
+    """
     user = _stage(cfg, SipPuffAdlUser, "sip-puff-adl-user")
     task = _stage(cfg, AdlTaskSim, "adl-task")
-    overrides = {
+    out = copy.deepcopy(dict(raw))
+    changes = {
         user.table: {"severity": severity, "seed": seed},
         task.table: {"time_limit": time_limit},
     }
-    if all(v is None for table in overrides.values() for v in table.values()):
-        return cfg
-    raw: dict[str, Any] = tomllib.loads(path.read_text(encoding="utf-8"))
-    for table, values in overrides.items():
-        raw["sim"][table.removeprefix("sim.")].update(
+    for table, values in changes.items():
+        out["sim"][table.removeprefix("sim.")].update(
             {k: v for k, v in values.items() if v is not None}
         )
-    return config.build(raw, path)
+    return out
 
 
 def run(

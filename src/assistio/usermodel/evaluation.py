@@ -2,8 +2,9 @@
 
 Both maps are scored against the ground-truth label of every held-out window: the
 standard threshold map, and the interface-aware map of Algorithm 1 (`runtime.assist`,
-the filter's own rule) fed back its previously *executed* action, as at run time;
-training and `runtime.score` use the previous intended action, which would flatter it.
+the filter's own rule) fed back its previously *executed* action, as at run time (the
+intended previous action would flatter it: it nearly always equals the target).
+`closed_loop` is shared with training, whose closed-loop rounds learn from it.
 Table II splits the model's inferences on the prompted (non-null) windows into
 correct/wrong × confident (H < ε)/uncertain, per action; `plot` draws Fig. 7.
 
@@ -150,9 +151,9 @@ def closed_loop(model: UserModel, windows: Windows,
     or a split's edge) starts from the standard map's previous action.
     """
     epsilon = model.epsilon if epsilon is None else epsilon
-    rest = model.keeps_null(windows.pressure[:, -1])
+    keep_null = model.keeps_null(windows.pressure[:, -1])
     decisions = [
-        assist(model.predict(windows.pressure, previous), windows.measured, epsilon, rest)
+        assist(model.predict(windows.pressure, previous), windows.measured, epsilon, keep_null)
         for previous in range(len(ACTIONS))
     ]
     restart = np.ones(len(windows), bool)

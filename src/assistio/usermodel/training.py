@@ -133,7 +133,7 @@ def train(
     config: TrainingConfig = TrainingConfig(),
     progress: Callable[[Progress], None] | None = None,
 ) -> TrainingResult:
-    """Fit an IntentGRU on the collection; the best validation epoch is kept."""
+    """Fit an IntentGRU on the collection; scores are closed-loop (`evaluation.score`)."""
     started = time.perf_counter()
     fit, validation, test = split(collection, config)
     if len(fit.non_null()) == 0 or len(validation.non_null()) == 0:

@@ -31,6 +31,7 @@ from assistio_sims.operators.adl_policy import (
     SubtaskRecord,
     plan,
 )
+from assistio_sims.operators.collection_user import person
 from assistio_sims.operators.modal_policy import PolicySettings
 from assistio_sims.operators.sip_puff import Severity, SipPuffOperator
 from assistio_sims.operators.sip_puff_user import release_time_s
@@ -62,9 +63,11 @@ class AdlPerson:
         self.obj = obj
         self.full_scale_pa = float(devices.load(device).protocol["full_scale_pa"])
         zero = Thresholds.from_device(device).zero
-        self.operator = SipPuffOperator(Severity(severity), seed, full_scale_pa=self.full_scale_pa)
+        # The same person whose collection session trained their interface-aware model.
+        profile = person(severity, seed)
+        self.operator = SipPuffOperator(profile, seed, full_scale_pa=self.full_scale_pa)
         if anticipation_s is None:  # they know their own lag from practice
-            anticipation_s = release_time_s(Severity(severity), seed, zero)
+            anticipation_s = release_time_s(profile, seed, zero)
         timing = PolicySettings(reaction_s=reaction_s, anticipation_s=anticipation_s)
         steps = plan(scene, obj=obj, target=target, settings=plan_settings)
         self.policy = AdlPolicy(steps, timing, grasp_attempts=grasp_attempts)

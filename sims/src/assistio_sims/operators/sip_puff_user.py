@@ -24,7 +24,7 @@ from assistio.messages import SipPuff
 from assistio.plugin import PluginConfig
 from assistio.sim import SimContext, Simulator
 from assistio_sims.operators.modal_policy import Goal, ModalPolicy, Phase, PolicySettings
-from assistio_sims.operators.sip_puff import Severity, SipPuffOperator
+from assistio_sims.operators.sip_puff import Severity, SipPuffOperator, SipPuffProfile
 from assistio_sims.world import World, WorldSim
 
 Positive = Annotated[float, Field(gt=0)]
@@ -212,7 +212,7 @@ class SipPuffUser(Simulator):
         self._goal_started = None
 
 
-def release_time_s(severity: Severity, seed: int, zero: float) -> float:
+def release_time_s(severity: Severity | SipPuffProfile, seed: int, zero: float) -> float:
     """How long this person's soft action takes to fall below `zero` after letting go.
 
     A person knows their own lag from practice; measured on a private copy of the
