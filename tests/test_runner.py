@@ -233,4 +233,6 @@ def test_demo_records_the_configured_rate_for_ten_seconds(tmp_path: Path) -> Non
         [sys.executable, "-m", "assistio.cli", "inspect", str(log)],
         capture_output=True, text=True, check=True,
     ).stdout
-    assert "/frame" in out and "1000" in out and "complete" in out
+    frame_row = next(line.split() for line in out.splitlines() if "/frame" in line)
+    assert int(frame_row[2]) == len(times)  # inspect counts what the mcap reader read
+    assert "complete" in out
