@@ -22,6 +22,7 @@ import numpy as np
 import pinocchio as pin
 from pydantic import Field
 
+from assistio.devices import DeviceDescription
 from assistio.errors import ConfigurationError
 from assistio.kinematics import KinematicModel
 from assistio.plugin import PluginConfig
@@ -390,3 +391,39 @@ def _scene_ref(scene: str, context: SimContext) -> str:
     """A shipped scene name stays a name; anything path-like is relative to the pipeline."""
     looks_like_path = scene.endswith(".toml") or "/" in scene or "\\" in scene
     return str(context.resolve(scene)) if looks_like_path else scene
+
+
+def shared_world(
+    context: SimContext, world: str, description: DeviceDescription, table: str
+) -> World:
+    """The world of the running `[sim.<world>]` table, checked to move this device's arm.
+
+    Emulators attach to it so a pipeline's arm, its emulator and its users share one world.
+    """
+    try:
+        sim = context.get(world)
+    except LookupError as exc:
+        raise ConfigurationError(
+            f"[sim.{table}] world: {exc}; list [sim.{world}] before [sim.{table}]"
+        ) from None
+    if not isinstance(sim, WorldSim):
+        raise ConfigurationError(f"[sim.{table}] world: [sim.{world}] is not a world")
+    if sim.world.model.urdf != description.urdf:
+        raise ConfigurationError(
+            f"[sim.{table}] world: [sim.{world}] moves {sim.world.model.urdf}, "
+            f"not the {description.name} arm (set arm = {description.name!r})"
+        )
+    return sim.world
+
+
+def private_world(
+    description: DeviceDescription, q0: np.ndarray | list[float], rate_hz: float, table: str
+) -> World:
+    """A started world of its own in an empty scene, for an emulator run standalone."""
+    model = KinematicModel.from_device(description)  # the world thread's own model
+    try:
+        world = World(model, Scene.load("empty"), rate_hz=rate_hz, q0=q0)
+    except ValueError as exc:
+        raise ConfigurationError(f"[sim.{table}] q0: {exc}") from None
+    world.start()
+    return world

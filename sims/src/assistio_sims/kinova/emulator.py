@@ -27,11 +27,10 @@ from assistio import devices
 from assistio.errors import ConfigurationError
 from assistio.kinematics import KinematicModel
 from assistio.plugin import PluginConfig
-from assistio.scene import Scene
 from assistio.sim import SimContext, Simulator
 from assistio_sims.kinova import library, sdk
 from assistio_sims.kinova.controller import EmulatedJaco, Identity
-from assistio_sims.world import World, WorldSim
+from assistio_sims.world import World, private_world, shared_world
 
 __all__ = ["KinovaEmulator", "KinovaEmulatorConfig"]
 
@@ -247,34 +246,15 @@ class KinovaEmulator(Simulator):
 
     def _attach_world(self, model: KinematicModel, arm: list[int], home: np.ndarray) -> World:
         cfg = self.settings
-        if cfg.world is None:
-            if cfg.q0 is not None:
-                q0 = np.asarray(cfg.q0, dtype=float)
-            else:
-                q0 = model.clamp_position(np.zeros(model.dof))
-                q0[arm] = np.radians(home)
-            own = KinematicModel.from_device(self.description)  # the world thread's own
-            try:
-                world = World(own, Scene.load("empty"), rate_hz=cfg.world_rate_hz, q0=q0)
-            except ValueError as exc:
-                raise ConfigurationError(f"[sim.{self.name}] q0: {exc}") from None
-            world.start()
-            self._own_world = world
-            return world
-        try:
-            sim = self.context.get(cfg.world)
-        except LookupError as exc:
-            raise ConfigurationError(
-                f"[sim.{self.name}] world: {exc}; list [sim.{cfg.world}] before [sim.{self.name}]"
-            ) from None
-        if not isinstance(sim, WorldSim):
-            raise ConfigurationError(f"[sim.{self.name}] world: [sim.{cfg.world}] is not a world")
-        if sim.world.model.urdf != self.description.urdf:
-            raise ConfigurationError(
-                f"[sim.{self.name}] world: [sim.{cfg.world}] moves {sim.world.model.urdf}, "
-                f"not the {self.description.name} arm (set arm = {self.description.name!r})"
-            )
-        return sim.world
+        if cfg.world is not None:
+            return shared_world(self.context, cfg.world, self.description, self.name)
+        if cfg.q0 is not None:
+            q0 = np.asarray(cfg.q0, dtype=float)
+        else:
+            q0 = model.clamp_position(np.zeros(model.dof))
+            q0[arm] = np.radians(home)
+        self._own_world = private_world(self.description, q0, cfg.world_rate_hz, self.name)
+        return self._own_world
 
     def _detach_world(self) -> None:
         world, self._own_world = self._own_world, None

@@ -17,9 +17,7 @@ from pydantic import Field, field_validator
 
 from assistio import devices
 from assistio.errors import ConfigurationError
-from assistio.kinematics import KinematicModel
 from assistio.plugin import PluginConfig
-from assistio.scene import Scene
 from assistio.sim import SimContext, Simulator
 from assistio_sims.ur.controller import EmulatedController
 from assistio_sims.ur.dashboard import Dashboard
@@ -27,7 +25,7 @@ from assistio_sims.ur.modes import RobotMode
 from assistio_sims.ur.rtde_server import RtdeServer
 from assistio_sims.ur.script_port import serve_scripts
 from assistio_sims.ur.tcp import LoopbackServer, is_loopback
-from assistio_sims.world import World, WorldSim
+from assistio_sims.world import World, private_world, shared_world
 
 __all__ = ["UR5eEmulator", "UR5eEmulatorConfig"]
 
@@ -272,30 +270,11 @@ class UR5eEmulator(Simulator):
 
     def _attach_world(self) -> World:
         cfg = self.settings
-        if cfg.world is None:
-            model = KinematicModel.from_device(self.description)
-            q0 = cfg.q0 if cfg.q0 is not None else list(HOME)
-            try:
-                world = World(model, Scene.load("empty"), rate_hz=cfg.world_rate_hz, q0=q0)
-            except ValueError as exc:
-                raise ConfigurationError(f"[sim.{self.name}] q0: {exc}") from None
-            world.start()
-            self._own_world = world
-            return world
-        try:
-            sim = self.context.get(cfg.world)
-        except LookupError as exc:
-            raise ConfigurationError(
-                f"[sim.{self.name}] world: {exc}; list [sim.{cfg.world}] before [sim.{self.name}]"
-            ) from None
-        if not isinstance(sim, WorldSim):
-            raise ConfigurationError(f"[sim.{self.name}] world: [sim.{cfg.world}] is not a world")
-        if sim.world.model.urdf != self.description.urdf:
-            raise ConfigurationError(
-                f"[sim.{self.name}] world: [sim.{cfg.world}] moves {sim.world.model.urdf}, "
-                f"not the {self.description.name} arm (set arm = {self.description.name!r})"
-            )
-        return sim.world
+        if cfg.world is not None:
+            return shared_world(self.context, cfg.world, self.description, self.name)
+        q0 = cfg.q0 if cfg.q0 is not None else list(HOME)
+        self._own_world = private_world(self.description, q0, cfg.world_rate_hz, self.name)
+        return self._own_world
 
     def _detach_world(self) -> None:
         world, self._own_world = self._own_world, None
