@@ -8,7 +8,6 @@ how many mode switches the person made, intended and unintended.
 from __future__ import annotations
 
 import copy
-import signal
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -18,13 +17,13 @@ from typing import Any
 from assistio import config
 from assistio.config import PipelineConfig, StageConfig
 from assistio.errors import ConfigurationError
-from assistio.frame import Frame
-from assistio.messages import ArmCommand
-from assistio.runner import EXIT_OK, Runner, RunResult
+from assistio.runner import EXIT_OK, RunResult
+from assistio.sim import SimContext
 from assistio.status import StatusLine
 from assistio_sims.adl import AdlResult, AdlTaskConfig, AdlTaskSim
 from assistio_sims.operators.adl_policy import SubtaskRecord
 from assistio_sims.operators.adl_user import SipPuffAdlUser
+from assistio_sims.trial import run_trial
 
 #: The shipped pipeline (in a source checkout or an editable install).
 PIPELINE = Path(__file__).resolve().parents[2] / "studies" / "adl-std-map.toml"
@@ -113,25 +112,20 @@ def run(
     user_stage = _stage(cfg, SipPuffAdlUser, "sip-puff-adl-user")
     task_stage = _stage(cfg, AdlTaskSim, "adl-task")
     task_options: AdlTaskConfig = task_stage.options  # type: ignore[assignment]
-    runner = Runner(cfg, duration=task_options.time_limit + _SLACK_S, record=record, status=status)
-    finished = False
 
-    def stop_when_done(frame: Frame, sent: ArmCommand) -> None:
-        nonlocal finished
-        task = runner.sim_context.get(task_stage.name)
-        user = runner.sim_context.get(user_stage.name)
+    def done(context: SimContext) -> bool:
+        task, user = context.get(task_stage.name), context.get(user_stage.name)
         over = isinstance(task, AdlTaskSim) and task.finished
         gave_up = isinstance(user, SipPuffAdlUser) and user.finished
-        if (over or gave_up) and not finished:
-            finished = True
-            runner.request_stop(signal.SIGTERM)
+        return over or gave_up
 
-    runner.on_tick = stop_when_done
-    outcome = runner.run()
+    trial = run_trial(
+        cfg, done, duration=task_options.time_limit + _SLACK_S, record=record, status=status
+    )
     result: AdlResult | None = None
     subtasks: list[SubtaskRecord] = []
     switches = (0, 0)
-    for sim in runner.sims:
+    for sim in trial.runner.sims:
         if isinstance(sim, AdlTaskSim):
             try:
                 result = sim.result()
@@ -147,8 +141,8 @@ def run(
         subtasks,
         switches[0],
         switches[1],
-        outcome,
-        finished,
+        trial.run,
+        trial.finished,
     )
 
 

@@ -7,7 +7,6 @@ mode switches, intended and unintended.
 
 from __future__ import annotations
 
-import signal
 import sys
 import tomllib
 from dataclasses import dataclass
@@ -17,11 +16,11 @@ from typing import Any
 from assistio import config
 from assistio.config import PipelineConfig, StageConfig
 from assistio.errors import ConfigurationError
-from assistio.frame import Frame
-from assistio.messages import ArmCommand
-from assistio.runner import EXIT_OK, Runner, RunResult
+from assistio.runner import EXIT_OK, RunResult
+from assistio.sim import SimContext
 from assistio.status import StatusLine
 from assistio_sims.operators.sip_puff_user import GoalResult, SipPuffUser, SipPuffUserConfig
+from assistio_sims.trial import run_trial
 
 #: The shipped pipeline (in a source checkout or an editable install).
 PIPELINE = Path(__file__).resolve().parents[2] / "studies" / "sip_puff_reach.toml"
@@ -93,24 +92,19 @@ def run(
     stage = user_stage(cfg)
     options: SipPuffUserConfig = stage.options  # type: ignore[assignment]
     bound = options.timeout_s * len(options.goals) + _SLACK_S
-    runner = Runner(cfg, duration=bound, record=record, status=status)
-    finished = False
 
-    def stop_when_done(frame: Frame, sent: ArmCommand) -> None:
-        nonlocal finished
-        user = runner.sim_context.get(stage.name)
-        if isinstance(user, SipPuffUser) and user.finished and not finished:
-            finished = True
-            runner.request_stop(signal.SIGTERM)
+    def done(context: SimContext) -> bool:
+        user = context.get(stage.name)
+        return isinstance(user, SipPuffUser) and user.finished
 
-    runner.on_tick = stop_when_done
-    result = runner.run()
+    trial = run_trial(cfg, done, duration=bound, record=record, status=status)
     results: list[GoalResult] = []
-    for sim in runner.sims:
+    for sim in trial.runner.sims:
         if isinstance(sim, SipPuffUser):
             results = sim.results()
     return ReachReport(
-        str(options.severity), options.seed, len(options.goals), results, result, finished
+        str(options.severity), options.seed, len(options.goals), results, trial.run,
+        trial.finished,
     )
 
 

@@ -1,0 +1,58 @@
+"""One simulated trial: run a pipeline until its simulated people say it is over.
+
+The runner itself knows nothing of tasks; a trial asks it to stop (as SIGTERM would)
+once `done` holds, and tells that planned stop apart from a failed run.
+"""
+
+from __future__ import annotations
+
+import signal
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from assistio.config import PipelineConfig
+from assistio.frame import Frame
+from assistio.messages import ArmCommand
+from assistio.runner import EXIT_OK, Runner, RunResult
+from assistio.sim import SimContext
+from assistio.status import StatusLine
+
+
+@dataclass(slots=True)
+class Trial:
+    """The runner (its simulators hold the results), how the run ended, and whether the
+    stop was the trial's own."""
+
+    runner: Runner
+    run: RunResult
+    finished: bool
+
+    @property
+    def exit_code(self) -> int:
+        """0 when the run worked and the trial ended as planned, whatever its outcome."""
+        if self.finished and not self.run.shutdown_errors:
+            return EXIT_OK
+        return self.run.exit_code
+
+
+def run_trial(
+    cfg: PipelineConfig,
+    done: Callable[[SimContext], bool],
+    *,
+    duration: float,
+    record: str | Path | None = None,
+    status: StatusLine | None = None,
+) -> Trial:
+    """Run `cfg` for at most `duration` seconds, stopping once `done(context)` is true."""
+    runner = Runner(cfg, duration=duration, record=record, status=status)
+    finished = False
+
+    def stop_when_done(frame: Frame, sent: ArmCommand) -> None:
+        nonlocal finished
+        if not finished and done(runner.sim_context):
+            finished = True
+            runner.request_stop(signal.SIGTERM)
+
+    runner.on_tick = stop_when_done
+    return Trial(runner, runner.run(), finished)
