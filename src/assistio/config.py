@@ -11,7 +11,7 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -28,12 +28,15 @@ class _Strict(BaseModel):
 
 
 class PipelineSection(_Strict):
-    """`[pipeline]`: loop timing."""
+    """`[pipeline]`: loop timing, and which clock it runs on."""
 
     rate: PositiveFloat = 100.0
     max_command_age: PositiveFloat | None = None
     duration: PositiveFloat | None = None
     status: bool = True
+    #: "simulated": every thread of the run takes turns on virtual time (`assistio.clock`):
+    #: faster than real time and reproducible; simulated devices only.
+    clock: Literal["real", "simulated"] = "real"
 
     @property
     def period(self) -> float:

@@ -38,6 +38,9 @@ class Filter(Plugin):
         """(reads, writes) for this configuration; override when they depend on it."""
         return cls.reads, cls.writes
 
+    def runs_on_simulated_clock(self) -> bool:
+        return True  # a filter computes within the runner's tick; it has no time of its own
+
     def setup(self, context: StageContext) -> None:
         """Learn about the arm and interface once devices are configured."""
 

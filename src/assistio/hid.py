@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, Literal, Protocol
 
-from assistio import devices
+from assistio import clock, devices
 from assistio.errors import DeviceNotFoundError
 
 __all__ = [
@@ -319,7 +319,7 @@ class VirtualHidDevice:
     def __init__(self, bus: InProcessBackend, info: HidDeviceInfo) -> None:
         self.info = info
         self._bus = bus
-        self._cond = threading.Condition()
+        self._cond = clock.Condition()
         self._handles: list[_VirtualHandle] = []
         self._written: deque[bytes] = deque(maxlen=QUEUE_LENGTH)
         self._plugged = True

@@ -1,6 +1,6 @@
 """The values that flow between interfaces, filters and arms.
 
-Every message carries `t`, the `time.monotonic()` second at which it was produced,
+Every message carries `t`, the `assistio.clock.now()` second at which it was produced,
 so the safety stage can tell a fresh command from a stale one.
 """
 

@@ -17,3 +17,8 @@ class Plugin:
     """A class a pipeline can name: it validates its own table with `Config`."""
 
     Config: ClassVar[type[PluginConfig]] = PluginConfig
+
+    def runs_on_simulated_clock(self) -> bool:
+        """Whether all its threads and waits go through `assistio.clock`, so that a
+        `clock = "simulated"` run may drive it. Real devices and sockets cannot."""
+        return False

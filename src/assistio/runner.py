@@ -3,6 +3,9 @@
 Order of a tick: read interface and arm, run the filters, run the safety stage,
 write the arm, check every thread, record. Order of a shutdown, whatever caused it:
 deactivate the arm, close the arm and the interface, close the log, stop simulators.
+
+With `[pipeline] clock = "simulated"` the whole run, every device thread included, takes
+its time from a `SimulatedClock`: the same pipeline, as fast as it computes.
 """
 
 from __future__ import annotations
@@ -16,10 +19,10 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from assistio import __version__, schemas
+from assistio import __version__, clock, schemas
 from assistio.arm import Arm
 from assistio.config import PipelineConfig
-from assistio.errors import AssistioError
+from assistio.errors import AssistioError, ConfigurationError
 from assistio.faults import FaultMonitor
 from assistio.filter import Filter, StageContext
 from assistio.frame import Frame
@@ -82,17 +85,30 @@ class Runner:
         self.events: list[SafetyEvent] = []
         self.sim_context = SimContext(config.base_dir)
         self._signal: int | None = None
-        self._wall_offset_ns = time.time_ns() - time.monotonic_ns()
+        self._wall_offset_ns = 0
         self.interface: Interface | None = None
         self.arm: Arm | None = None
         self.filters: list[Filter] = []
         self.sims: list[Simulator] = []
         self.recorder: Recorder | None = None
         self.timer = CycleTimer(config.pipeline.period)
+        #: Turns taken by the run's threads, when it ran on a simulated clock.
+        self.simulated_handoffs = 0
 
     # Public ------------------------------------------------------------------
     def run(self) -> RunResult:
         check_chain(self.config)
+        if self.config.pipeline.clock == "simulated":
+            with clock.use(clock.SimulatedClock()) as sim_clock:
+                result = self._run()
+            self.simulated_handoffs = sim_clock.handoffs
+            return result
+        return self._run()
+
+    def _run(self) -> RunResult:
+        # Log times are wall-clock nanoseconds; under a simulated clock, wall time at start
+        # plus virtual time.
+        self._wall_offset_ns = time.time_ns() - int(clock.now() * 1e9)
         exit_code, reason = EXIT_OK, "completed"
         previous = self._install_signals()
         shutdown_errors: list[str] = []
@@ -136,6 +152,8 @@ class Runner:
         self.interface = make_interface(config, self.sim_context)
         self.arm = make_arm(config, self.sim_context)
         self.filters = make_filters(config)
+        if config.pipeline.clock == "simulated":
+            self._require_simulated_clock()
         self.interface.configure()
         self.arm.configure()
         self.safety = SafetyStage(
@@ -164,6 +182,18 @@ class Runner:
         self.safety.reset()
         self._event("lifecycle", "arm active", self.arm.name)
 
+    def _require_simulated_clock(self) -> None:
+        parts: list[tuple[str, Any]] = [("[interface]", self.interface), ("[arm]", self.arm)]
+        parts += [(f"[sim.{sim.name}]", sim) for sim in self.sims]
+        parts += [(f"[[filters]] {flt.name}", flt) for flt in self.filters]
+        real = [f"{where} {type(part).__name__}" for where, part in parts
+                if not part.runs_on_simulated_clock()]  # fmt: skip
+        if real:
+            raise ConfigurationError(
+                f"{self.config.path}: [pipeline] clock: 'simulated' needs simulated devices; "
+                f"these run in real time: {', '.join(real)}"
+            )
+
     def _shutdown(self, reason: str) -> list[str]:
         """Deactivate the arm first, then close everything; collect, never raise."""
         errors: list[str] = []
@@ -188,7 +218,7 @@ class Runner:
             if self.timer.ticks:
                 summary = self.timer.summary()
                 attempt("record timing", lambda: recorder.write(
-                    schemas.TIMING_TOPIC, self._log_ns(time.monotonic()), summary_json(summary)
+                    schemas.TIMING_TOPIC, self._log_ns(clock.now()), summary_json(summary)
                 ))
             attempt("close log", recorder.close)
         for sim in reversed(self.sims):
@@ -244,13 +274,13 @@ class Runner:
                         if stages is not None:
                             changed = stages.setdefault(flt.name, {})
                             changed[signal_name] = value.to_json() if value is not None else None
-            now = time.monotonic()
+            now = clock.now()
             command, event = safety.step(frame, now, producers)
             if event is not None:
                 self.events.append(event)
                 self._event(event.kind, event.message, event.source, now)
             sent = arm.write(command)
-            latency = time.monotonic() - t
+            latency = clock.now() - t
             interface.check()
             arm.check()
             for sim in sims:
@@ -306,7 +336,7 @@ class Runner:
     def _event(self, kind: str, message: str, source: str | None, t: float | None = None) -> None:
         if self.recorder is None:
             return
-        t = time.monotonic() if t is None else t
+        t = clock.now() if t is None else t
         self.recorder.write(
             schemas.EVENT_TOPIC,
             self._log_ns(t),

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from assistio import clock
+
 _BINS_PER_E = 50  # histogram resolution: bin width ~2 % of the value
 _MAX_US = 10_000_000  # 10 s
 
@@ -65,14 +67,15 @@ class TimingSummary:
 class CycleTimer:
     """Absolute deadlines at a fixed period; a late tick is counted, never caught up on.
 
-    Jitter is how late a tick started against its deadline; work is the time from the
-    start of a tick to `end_work()`. A tick that starts more than one period late is an
+    Deadlines and jitter follow `assistio.clock` (zero jitter under a simulated clock);
+    work is the host's time from the start of a tick to `end_work()`, what the tick costs
+    whatever the clock. A tick that starts more than one period late is an
     overrun: the schedule is re-phased so missed ticks are skipped, not bunched.
     """
 
     def __init__(self, period: float) -> None:
         self.period = period
-        self._clock = time.monotonic
+        self._clock = clock.now
         self.jitter = LogHistogram()
         self.work = LogHistogram()
         self.overruns = 0
@@ -80,6 +83,7 @@ class CycleTimer:
         self._deadline = 0.0
         self._first = 0.0
         self._tick_start = 0.0
+        self._work_start = 0.0
         self.last_work = 0.0
         self.last_late = 0.0
 
@@ -91,10 +95,9 @@ class CycleTimer:
 
     def begin_tick(self) -> float:
         """Sleep until the next deadline; return the tick's start time."""
-        delay = self._deadline - self._clock()
-        if delay > 0:
-            time.sleep(delay)
+        clock.sleep_until(self._deadline)
         now = self._clock()
+        self._work_start = time.perf_counter()
         late = now - self._deadline
         if late > self.period:
             self.overruns += 1
@@ -108,7 +111,7 @@ class CycleTimer:
 
     def end_work(self) -> float:
         """Mark the end of the tick's work; returns its duration in seconds."""
-        self.last_work = self._clock() - self._tick_start
+        self.last_work = time.perf_counter() - self._work_start
         self.work.add(self.last_work * 1e6)
         return self.last_work
 

@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 from pydantic import Field
 
+from assistio import clock
 from assistio.errors import ConfigurationError
 from assistio.plugin import PluginConfig
 from assistio.scene import Scene
@@ -201,6 +202,9 @@ class AdlTaskSim(Simulator):
 
     Config = AdlTaskConfig
 
+    def runs_on_simulated_clock(self) -> bool:
+        return True
+
     def __init__(self, config: PluginConfig, context: SimContext, name: str) -> None:
         super().__init__(config, context, name)
         if not isinstance(config, AdlTaskConfig):
@@ -208,8 +212,8 @@ class AdlTaskSim(Simulator):
         self.settings = config
         self._task: AdlTask | None = None
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._stop = clock.Event()
+        self._thread: clock.Thread | None = None
         self._error: BaseException | None = None
 
     def start(self) -> None:
@@ -228,7 +232,7 @@ class AdlTaskSim(Simulator):
         )
         self._task.update(world.state())
         self._stop.clear()
-        self._thread = threading.Thread(
+        self._thread = clock.Thread(
             target=self._run, args=(world_sim,), name=f"assistio-{self.name}", daemon=True
         )
         self._thread.start()

@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections.abc import Mapping
 from typing import Annotated, Any, Protocol, runtime_checkable
 
 from pydantic import Field
 
-from assistio import devices, hid
+from assistio import clock, devices, hid
 from assistio.errors import ConfigurationError
 from assistio.plugin import PluginConfig
 from assistio.sim import SimContext, Simulator
@@ -32,7 +31,7 @@ _PUFF_BIT, _SIP_BIT, _PADDING_BIT = 0x01, 0x02, 0x80
 class PressureSource(Protocol):
     """A simulated user breathing into the tube.
 
-    Called once per report from the emulator's thread, with `t` the `time.monotonic()`
+    Called once per report from the emulator's thread, with `t` the `assistio.clock.now()`
     second the report is due (non-decreasing, also during a stall); returns the
     pressure in Pa, sip positive, puff negative. Values beyond full scale are clipped.
     """
@@ -100,6 +99,9 @@ class BreezeEmulator(Simulator):
 
     Config = BreezeEmulatorConfig
 
+    def runs_on_simulated_clock(self) -> bool:
+        return True
+
     def __init__(self, config: PluginConfig, context: SimContext, name: str) -> None:
         super().__init__(config, context, name)
         if not isinstance(config, BreezeEmulatorConfig):
@@ -114,8 +116,8 @@ class BreezeEmulator(Simulator):
         self._truncated = 0
         self._stall_until = 0.0
         self._device: hid.VirtualHidDevice | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._thread: clock.Thread | None = None
+        self._stop = clock.Event()
         self._error: BaseException | None = None
         self.sent = 0
         self.last_pressure_pa = 0.0
@@ -139,7 +141,7 @@ class BreezeEmulator(Simulator):
         )
         self._device = hid.virtual_bus().plug(info)
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"sim-{self.name}", daemon=True)
+        self._thread = clock.Thread(target=self._run, name=f"sim-{self.name}", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
@@ -186,7 +188,7 @@ class BreezeEmulator(Simulator):
     def stall(self, seconds: float) -> None:
         """Send no reports for `seconds` (the user's pressure keeps evolving)."""
         with self._lock:
-            self._stall_until = time.monotonic() + seconds
+            self._stall_until = clock.now() + seconds
 
     # Internals -----------------------------------------------------------------------------
     def _resolve_source(self) -> PressureSource | None:
@@ -234,18 +236,13 @@ class BreezeEmulator(Simulator):
     def _run(self) -> None:
         device, period = self._device, 1.0 / self.settings.rate_hz
         assert device is not None
-        due = time.monotonic()
+        ticker = clock.Ticker(period, max_lag=_MAX_LAG)
         try:
             while not self._stop.is_set():
-                report = self._report(due)
+                report = self._report(ticker.due)
                 if report is not None:
                     device.send(report)
                     self.sent += 1
-                due += period
-                delay = due - time.monotonic()
-                if delay > 0.0:
-                    self._stop.wait(delay)
-                elif delay < -_MAX_LAG:
-                    due = time.monotonic()
+                ticker.wait(self._stop)
         except Exception as exc:  # surfaced by check()
             self._error = exc

@@ -7,11 +7,9 @@ the arm itself once a command is older than `command_timeout`.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
-from assistio import devices
+from assistio import clock, devices
 from assistio.arm import Arm, ArmCapabilities, CommandMode
 from assistio.errors import ConfigurationError, DeviceNotFoundError
 from assistio.messages import ArmCommand, ArmState, GripperCommand, JointCommand
@@ -31,6 +29,9 @@ class IdealArm(Arm):
     """Joint velocity and gripper commands, executed exactly by the world."""
 
     Config = IdealArmConfig
+
+    def runs_on_simulated_clock(self) -> bool:
+        return True
 
     def __init__(
         self, config: IdealArmConfig, *, name: str = "arm", sim: SimContext | None = None
@@ -94,7 +95,7 @@ class IdealArm(Arm):
 
     def _read(self) -> ArmState:
         s = self.world.state()
-        return ArmState(time.monotonic(), s.q, s.dq, gripper=s.gripper)
+        return ArmState(clock.now(), s.q, s.dq, gripper=s.gripper)
 
     def _write(self, command: ArmCommand) -> ArmCommand:
         world = self.world
@@ -111,7 +112,7 @@ class IdealArm(Arm):
 
     def _stop(self, command: ArmCommand) -> ArmCommand:
         world = self.world
-        now = time.monotonic()
+        now = clock.now()
         world.set_joint_velocity(np.zeros(world.model.dof))
         world.set_gripper_velocity(0.0)
         return ArmCommand(

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import time
 from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
 
+from assistio import clock
 from assistio.interface import Interface, InterfaceInfo
 from assistio.messages import InterfaceSample
 from assistio.plugin import PluginConfig
@@ -52,6 +52,9 @@ class ScriptedInterface(Interface):
 
     Config = ScriptedConfig
 
+    def runs_on_simulated_clock(self) -> bool:
+        return True
+
     def __init__(
         self, config: ScriptedConfig, *, name: str = "interface", sim: SimContext | None = None
     ) -> None:
@@ -71,10 +74,10 @@ class ScriptedInterface(Interface):
         return InterfaceInfo(tuple(names), ("1",) * width, config.rate_hz)
 
     def _on_configure(self) -> None:
-        self._t0 = time.monotonic()
+        self._t0 = clock.now()
 
     def _on_activate(self) -> None:
-        self._t0 = time.monotonic()
+        self._t0 = clock.now()
         self._seq = 0
 
     def values_at(self, elapsed: float) -> tuple[np.ndarray, tuple[bool, ...]]:
@@ -92,7 +95,7 @@ class ScriptedInterface(Interface):
         return self._values[i].copy(), self._buttons[i]
 
     def _read(self) -> InterfaceSample:
-        now = time.monotonic()
+        now = clock.now()
         channels, buttons = self.values_at(now - self._t0)
         self._seq += 1
         return InterfaceSample(now, self._seq, channels, buttons)

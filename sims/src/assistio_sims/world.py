@@ -12,7 +12,6 @@ object's contacts with the scene count as collisions like the arm's own.
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType, TracebackType
@@ -22,6 +21,7 @@ import numpy as np
 import pinocchio as pin
 from pydantic import Field
 
+from assistio import clock as timebase
 from assistio.devices import DeviceDescription
 from assistio.errors import ConfigurationError
 from assistio.kinematics import KinematicModel
@@ -104,7 +104,7 @@ class World:
         collision_every: int = 1,
         allowed_contacts: tuple[tuple[str, str], ...] = (),
         grasp: GraspConfig | None = None,
-        clock: Callable[[], float] = time.monotonic,
+        clock: Callable[[], float] = timebase.now,
     ) -> None:
         if rate_hz <= 0.0:
             raise ValueError(f"rate_hz must be positive, got {rate_hz}")
@@ -139,8 +139,8 @@ class World:
         self.checker.update(self._q)
         self._contacts = self.checker.in_contact()
         self._min_distance = self.checker.min_distance()
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._thread: timebase.Thread | None = None
+        self._stop = timebase.Event()
         self._error: BaseException | None = None
 
     def _initial(self, q0: np.ndarray | list[float] | None) -> np.ndarray:
@@ -261,7 +261,7 @@ class World:
         if self._thread is not None and self._thread.is_alive():
             raise RuntimeError("the world is already running")
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="assistio-world", daemon=True)
+        self._thread = timebase.Thread(target=self._run, name="assistio-world", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
@@ -283,18 +283,14 @@ class World:
             raise self._error
 
     def _run(self) -> None:
-        deadline = time.monotonic()
+        ticker = timebase.Ticker(self.period, max_lag=_MAX_LAG)
         try:
             while not self._stop.is_set():
                 self.step(self.period)
-                deadline += self.period
-                delay = deadline - time.monotonic()
-                if delay > 0.0:
-                    time.sleep(delay)
-                elif delay < -_MAX_LAG:
+                ticker.wait(self._stop)
+                if ticker.rephased != self._overruns:
                     with self._lock:
-                        self._overruns += 1
-                    deadline = time.monotonic()
+                        self._overruns = ticker.rephased
         except Exception as exc:
             self._error = exc
 
@@ -332,6 +328,9 @@ class WorldSim(Simulator):
     """A `World` as a pipeline simulator; simulated arms find it in the `SimContext`."""
 
     Config = WorldSimConfig
+
+    def runs_on_simulated_clock(self) -> bool:
+        return True
 
     def __init__(self, config: PluginConfig, context: SimContext, name: str) -> None:
         super().__init__(config, context, name)

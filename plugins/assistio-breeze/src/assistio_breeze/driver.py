@@ -9,13 +9,12 @@ the safety stage stops the arm instead of acting on an invented value.
 from __future__ import annotations
 
 import threading
-import time
 from typing import Annotated, Literal, Self
 
 import numpy as np
 from pydantic import Field, model_validator
 
-from assistio import devices, hid
+from assistio import clock, devices, hid
 from assistio.errors import DeviceFault
 from assistio.interface import Interface, InterfaceInfo
 from assistio.messages import InterfaceSample
@@ -66,6 +65,9 @@ class Breeze(Interface):
 
     Config = BreezeConfig
 
+    def runs_on_simulated_clock(self) -> bool:
+        return self.settings.transport == "inprocess"  # hidraw is real time
+
     def __init__(
         self, config: BreezeConfig, *, name: str = "interface", sim: SimContext | None = None
     ) -> None:
@@ -75,10 +77,10 @@ class Breeze(Interface):
         self.layout = ReportLayout.from_protocol(description.protocol)
         self._rate_hz = float(description.rates.get("report_hz", 120.0))
         self._lock = threading.Lock()
-        self._latest = self._zero(time.monotonic())
+        self._latest = self._zero(clock.now())
         self._handle: hid.HidHandle | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._thread: clock.Thread | None = None
+        self._stop = clock.Event()
         self._error: BaseException | None = None
         self.path: str | None = None
         self.reports = 0
@@ -101,9 +103,9 @@ class Breeze(Interface):
         path = cfg.path or hid.find_device(backend, cfg.match(), "Breeze").path
         self._handle = backend.open(path)
         self.path = path
-        self._latest = self._zero(time.monotonic())
+        self._latest = self._zero(clock.now())
         self._stop.clear()
-        self._thread = threading.Thread(
+        self._thread = clock.Thread(
             target=self._run, name=f"assistio-{self.name}-breeze", daemon=True
         )
         self._thread.start()
@@ -141,7 +143,7 @@ class Breeze(Interface):
                         self._error = DeviceFault(f"{self.name}: Breeze at {self.path}: {exc}")
                     return
                 if data:
-                    self._accept(data, time.monotonic())
+                    self._accept(data, clock.now())
         except Exception as exc:  # surfaced by check(), never swallowed
             self._error = exc
 

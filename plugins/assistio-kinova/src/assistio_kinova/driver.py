@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import contextlib
 import os
-import time
 from dataclasses import dataclass, replace
 from typing import Annotated, Any, Self
 
 import numpy as np
 from pydantic import Field, PositiveFloat, model_validator
 
+from assistio import clock
 from assistio.arm import Arm, ArmCapabilities, CommandMode
 from assistio.errors import ConfigurationError, DeviceFault, DeviceNotFoundError, ProtocolError
 from assistio.lifecycle import State
@@ -82,7 +82,7 @@ class JacoConfig(PluginConfig):
 
 @dataclass(frozen=True, slots=True)
 class JacoState:
-    """Everything the SDK reports, in SI units, read at `t` (`time.monotonic()`)."""
+    """Everything the SDK reports, in SI units, read at `t` (`assistio.clock.now()`)."""
 
     t: float
     q: Vector  # rad
@@ -99,6 +99,9 @@ class Jaco(Arm):
     """Joint velocity, Cartesian twist and gripper velocity, streamed at 100 Hz."""
 
     Config = JacoConfig
+
+    def runs_on_simulated_clock(self) -> bool:
+        return self.settings.sim is not None  # the emulator, not a real arm
 
     def __init__(
         self, config: JacoConfig, *, name: str = "arm", sim: SimContext | None = None
@@ -209,7 +212,7 @@ class Jaco(Arm):
     def _measure(self) -> tuple[ArmState, Vector, Vector]:
         """Angles, velocities and torques as an ArmState; raw finger positions and rates."""
         api = self._require_api()
-        t = time.monotonic()
+        t = clock.now()
         position = api.angular("GetAngularPosition")
         velocity = api.angular("GetAngularVelocity")
         force = api.angular("GetAngularForce")
@@ -227,7 +230,7 @@ class Jaco(Arm):
     def _seed(self, state: ArmState) -> None:
         """Hold still with a fresh command: nothing queued before activation is executed."""
         self._require_api().call("EraseAllTrajectories")
-        self._require_stream().hold(still(time.monotonic()))
+        self._require_stream().hold(still(clock.now()))
 
     def _write(self, command: ArmCommand) -> ArmCommand:
         stream = self._require_stream()
@@ -255,7 +258,7 @@ class Jaco(Arm):
 
     def _stop(self, command: ArmCommand) -> ArmCommand:
         """Hold still now; a FIFO with motion queued is emptied first."""
-        now = time.monotonic()
+        now = clock.now()
         stream = self._require_stream()
         held = stream.held
         if np.any(held.motion) or held.finger:
@@ -298,14 +301,14 @@ class Jaco(Arm):
     def _home(self, api: KinovaAPI) -> None:
         api.call("EraseAllTrajectories")
         api.call("MoveHome")
-        deadline = time.monotonic() + self.settings.home_timeout
+        deadline = clock.now() + self.settings.home_timeout
         still_polls, last = 0, None
         while still_polls < _SETTLE_POLLS:
-            if time.monotonic() > deadline:
+            if clock.now() > deadline:
                 raise DeviceFault(
                     f"{self.name}: MoveHome did not finish within {self.settings.home_timeout} s"
                 )
-            time.sleep(_POLL)
+            clock.sleep(_POLL)
             q = values(api.angular("GetAngularPosition").Actuators)
             dq = values(api.angular("GetAngularVelocity").Actuators)
             moved = last is not None and bool(np.abs(q - last).max() > _SETTLED_DEG_S * _POLL)

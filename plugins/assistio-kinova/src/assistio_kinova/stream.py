@@ -11,11 +11,11 @@ erases the FIFO and goes silent, so the arm stops within one controller cycle.
 from __future__ import annotations
 
 import threading
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from assistio import clock
 from assistio.messages import Vector
 from assistio_kinova.api import KinovaAPI
 from assistio_kinova.sdk import HandMode, PositionType, TrajectoryPoint
@@ -86,12 +86,12 @@ class VelocityStream:
         self.timeout = timeout
         self.stats = StreamStats()
         self.error: BaseException | None = None
-        self._held = still(time.monotonic())
+        self._held = still(clock.now())
         self._cycle = threading.Lock()  # held by the thread during one cycle
         self._paused = False
         self._sending = False
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._stop = clock.Event()
+        self._thread: clock.Thread | None = None
 
     # Any thread ------------------------------------------------------------------------
     def hold(self, held: Held) -> None:
@@ -123,7 +123,7 @@ class VelocityStream:
 
     def start(self) -> None:
         self._stop.clear()
-        self._thread = threading.Thread(
+        self._thread = clock.Thread(
             target=self._run, name=f"assistio-{self.name}-stream", daemon=True
         )
         self._thread.start()
@@ -138,20 +138,15 @@ class VelocityStream:
 
     # The thread ------------------------------------------------------------------------
     def _run(self) -> None:
-        deadline = time.monotonic()
+        # More than a cycle late: skip the lost cycles, never burst into the FIFO.
+        ticker = clock.Ticker(PERIOD, max_lag=PERIOD)
         try:
             while not self._stop.is_set():
                 with self._cycle:
                     if not self._paused:
-                        self._cycle_once(time.monotonic())
-                deadline += PERIOD
-                delay = deadline - time.monotonic()
-                if delay < -PERIOD:  # more than a cycle late: skip, never burst into the FIFO
-                    self.stats.resyncs += 1
-                    deadline = time.monotonic()
-                    delay = 0.0
-                if delay > 0.0:
-                    self._stop.wait(delay)
+                        self._cycle_once(clock.now())
+                ticker.wait(self._stop)
+                self.stats.resyncs = ticker.rephased
         except Exception as exc:  # surfaced by Jaco.check(), never swallowed
             self.error = exc
             self._sending = False

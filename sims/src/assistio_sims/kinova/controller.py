@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -21,6 +20,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from assistio import clock
 from assistio.kinematics import KinematicModel
 from assistio_sims.kinova import sdk
 from assistio_sims.kinova.sdk import ControlType, HandMode, PositionType, Result
@@ -182,8 +182,8 @@ class EmulatedJaco:
         self.consumed = 0
         self.error: BaseException | None = None
         self._snapshot = self._take(world.state(), np.zeros(model.dof), None)
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._thread: clock.Thread | None = None
+        self._stop = clock.Event()
 
     # -- the cycle -----------------------------------------------------------------------------
 
@@ -302,7 +302,7 @@ class EmulatedJaco:
 
     def start(self) -> None:
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="kinova-controller", daemon=True)
+        self._thread = clock.Thread(target=self._run, name="kinova-controller", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
@@ -318,16 +318,11 @@ class EmulatedJaco:
             raise self.error
 
     def _run(self) -> None:
-        due = time.monotonic()
+        ticker = clock.Ticker(self.period, max_lag=_MAX_LAG)
         try:
             while not self._stop.is_set():
-                self.tick(time.monotonic())
-                due += self.period
-                delay = due - time.monotonic()
-                if delay > 0.0:
-                    self._stop.wait(delay)
-                elif delay < -_MAX_LAG:
-                    due = time.monotonic()
+                self.tick(clock.now())
+                ticker.wait(self._stop)
         except Exception as exc:  # surfaced by check()
             self.error = exc
 
@@ -345,7 +340,7 @@ class EmulatedJaco:
     def stall(self, seconds: float) -> None:
         """Run no controller cycle for `seconds`: the FIFO fills, readings freeze."""
         with self._lock:
-            self._stall_until = time.monotonic() + seconds
+            self._stall_until = clock.now() + seconds
 
     def joint_fault(self, actuator: int) -> None:
         """Actuator `actuator` (1-based) faults: the arm halts, motion commands are NACKed."""

@@ -131,6 +131,9 @@ class SipPuffAdlUser(Simulator):
 
     Config = SipPuffAdlUserConfig
 
+    def runs_on_simulated_clock(self) -> bool:
+        return True
+
     def __init__(self, config: PluginConfig, context: SimContext, name: str) -> None:
         super().__init__(config, context, name)
         if not isinstance(config, SipPuffAdlUserConfig):

@@ -29,8 +29,9 @@ from assistio_sims.world import World, private_world, shared_world
 
 __all__ = ["UR5eEmulator", "UR5eEmulatorConfig"]
 
-# Falling further behind than this skips the lost cycles (their timestamps go missing).
-_MAX_LAG = 0.05
+# A real controller never loses a cycle: after a host hiccup the emulator runs the late
+# cycles back to back. Only a lag this long (the host was evidently suspended) skips them.
+_MAX_LAG = 0.5
 _JOIN_TIMEOUT = 5.0
 #: UR's usual home pose: elbow up, tool pointing down, clear of every singularity.
 HOME = (0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0)
