@@ -163,7 +163,7 @@ def test_every_condition_runs_a_short_trial_to_a_timeout(
 ) -> None:
     out = tmp_path / "results"
     text = re.sub(r'out_dir = "[^"]*"', f'out_dir = "{out}"', QUICK.read_text())
-    text = text.replace("time_limit = 20.0", "time_limit = 2.0")
+    text = re.sub(r"^time_limit = [0-9.]+", "time_limit = 2.0", text, count=1, flags=re.M)
     cfg = config.parse(text, tmp_path / "ia-map-adl-quick.toml")
     plan = study.create(cfg)
     assert plan is not None
@@ -173,7 +173,7 @@ def test_every_condition_runs_a_short_trial_to_a_timeout(
     table = (out / "table.txt").read_text()
     assert table in printed
     for condition in Condition:
-        assert f"{condition.label}: timeout" in printed
+        assert f"{condition.label} mild-0: timeout" in printed
     with (out / "trials.csv").open() as fh:
         assert {r["outcome"] for r in csv.DictReader(fh)} == {"timeout"}
     assert len(list((out / "models").glob("*.safetensors"))) == 1

@@ -78,7 +78,10 @@ def box_beside(axis: int, sign: float, d: float, name: str = "box") -> dict[str,
 
 
 def make(tmp_path: Path, *objects: dict[str, Any], **options: Any) -> PotentialFieldSafety:
+    """The filter on a hand-made scene; it repels at rest too, so that a zero twist shows
+    the field alone (the default, no push without user motion, has its own tests)."""
     write_scene(tmp_path / "scene.toml", *objects)
+    options.setdefault("repel_at_rest", True)
     cfg = PotentialFieldConfig(scene="scene.toml", **options)
     flt = PotentialFieldSafety(cfg, name="safety-field")
     flt.setup(StageContext(120.0, _Arm(), None, SimContext(tmp_path)))
@@ -119,6 +122,17 @@ def test_a_box_below_pushes_the_tool_up_by_the_khatib_speed(tmp_path: Path) -> N
     assert note["distance"] == pytest.approx(0.05, abs=1e-9)
     assert note["repulsion"] == pytest.approx(0.04, rel=1e-6)
     assert note["reduced"] is False
+
+
+def test_by_default_a_hand_held_still_is_not_moved(tmp_path: Path) -> None:
+    flt = make(tmp_path, box_below(0.05), repel_at_rest=False)
+    out, note, _ = run(flt, np.zeros(6))
+    assert np.array_equal(out, np.zeros(6))
+    assert note["distance"] == pytest.approx(0.05, abs=1e-9) and note["repulsion"] == 0.0
+    # Any user motion, even a pure rotation, brings the field back.
+    out, note, _ = run(flt, [0.0, 0.0, 0.0, 0.0, 0.0, 0.1])
+    np.testing.assert_allclose(out, [0, 0, 0.04, 0, 0, 0.1], atol=1e-9)
+    assert note["repulsion"] == pytest.approx(0.04, rel=1e-6)
 
 
 @pytest.mark.parametrize("axis, sign", [(0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0), (2, 1.0)])

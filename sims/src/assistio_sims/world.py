@@ -321,7 +321,15 @@ class WorldSimConfig(PluginConfig):
     arm: str = "generic-6dof"
     scene: str = "empty"
     rate_hz: float = Field(default=1000.0, gt=0.0)
+    #: How often contacts are checked (the costly part of a step); default: every step.
+    collision_hz: float | None = Field(default=None, gt=0.0)
     q0: list[float] | None = None
+
+    @property
+    def collision_every(self) -> int:
+        if self.collision_hz is None:
+            return 1
+        return max(1, round(self.rate_hz / self.collision_hz))
 
 
 class WorldSim(Simulator):
@@ -346,7 +354,9 @@ class WorldSim(Simulator):
         model = KinematicModel.from_device(cfg.arm)
         scene = Scene.load(_scene_ref(cfg.scene, self.context))
         try:
-            world = World(model, scene, rate_hz=cfg.rate_hz, q0=cfg.q0)
+            world = World(
+                model, scene, rate_hz=cfg.rate_hz, q0=cfg.q0, collision_every=cfg.collision_every
+            )
         except ValueError as exc:
             raise ConfigurationError(f"[sim.{self.name}]: {exc}") from None
         world.start()

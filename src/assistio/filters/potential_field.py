@@ -18,7 +18,10 @@ is removed as well: with u = v + ω × (p − p_tool) the velocity of the contro
 under the user's twist (v, ω), a negative u·n is taken out of v, so the point slides
 along the object or leaves it but never enters it on the user's command.
 
-The output is v_cut + v_rep (angular part untouched). Repulsion only ever adds
+The output is v_cut + v_rep (angular part untouched). While the user commands no motion
+at all the twist passes unchanged (unless `repel_at_rest`): the assistance bends the
+user's motion but never moves the arm on its own, so a hand held still near a surface,
+say to close the fingers around a cup on a shelf floor, stays where the user put it. Repulsion only ever adds
 velocity along n and the cut only raises u·n, so with one object in range the
 output never moves towards it more than the user's twist did.
 
@@ -83,6 +86,8 @@ class PotentialFieldConfig(PluginConfig):
     ignore: tuple[str, ...] = ()
     #: Whether graspable objects (the cup) repel too; by default the hand may reach them.
     repel_graspable: bool = False
+    #: Whether the field also moves a hand the user holds still (see the module docstring).
+    repel_at_rest: bool = False
 
     @field_validator("scene")
     @classmethod
@@ -264,6 +269,8 @@ class PotentialFieldSafety(Filter):
                 if d < cfg.stop_distance:
                     near.append((n, p - tool))
         repulsion = _scale_to_norm(repulsion, cfg.max_speed)
+        if not (cfg.repel_at_rest or values.any()):
+            repulsion[:] = 0.0
         linear, reduced = self._cut(values[:3], values[3:], near)
         out = values.copy()
         out[:3] = linear + repulsion

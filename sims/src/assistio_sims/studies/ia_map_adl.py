@@ -7,8 +7,12 @@ and gets their own interface-aware model (cached by user and training settings i
 run of a variant of the study's pipeline with the same user seed:
 
 - IA conditions insert `interface-aware-map` (that user's model) after `threshold-map`;
-- Safety conditions insert `potential-field-safety` (the world's scene) after
-  `modal-control`.
+- Safety conditions insert `potential-field-safety` (the world's scene, and the
+  study's `[study.safety]` options) after `modal-control`.
+
+Trials run on the pipeline's clock; with `[pipeline] clock = "simulated"` a trial is
+reproducible and several (`jobs`) run at once in worker processes, with the same
+results as one after the other.
 
 The per-condition table (success rate, completion time, collisions, mode switches,
 unintended mode switches) is printed and saved with the per-trial CSV and the plots.
@@ -22,11 +26,13 @@ import csv
 import dataclasses
 import hashlib
 import json
+import multiprocessing
 import os
 import statistics
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -91,6 +97,10 @@ class IaMapAdlConfig(PluginConfig):
     round_epochs: Annotated[int, Field(ge=0)] | None = None
     hidden: Annotated[int, Field(ge=1)] | None = None
     layers: Annotated[int, Field(ge=1)] | None = None
+    #: Options of the Safety conditions' `potential-field-safety` (besides its scene).
+    safety: dict[str, Any] = Field(default_factory=dict)
+    #: Trials run at once, each in its own process (a simulated clock keeps them exact).
+    jobs: Annotated[int, Field(ge=1)] = 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,7 +137,11 @@ def _insert_after(filters: list[Any], after: str, table: dict[str, Any], path: P
 
 
 def variant_tables(
-    pipeline: PipelineConfig, condition: Condition, model: Path | None, scene: str
+    pipeline: PipelineConfig,
+    condition: Condition,
+    model: Path | None,
+    scene: str,
+    safety: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The study's tables with the condition's filters inserted (the base is Std-Map)."""
     raw = copy.deepcopy(dict(pipeline.raw))
@@ -144,8 +158,8 @@ def variant_tables(
         _insert_after(filters, _AFTER[IA_FILTER], {"plugin": IA_FILTER, "model": target},
                       pipeline.path)  # fmt: skip
     if condition.safety:
-        _insert_after(filters, _AFTER[SAFETY_FILTER], {"plugin": SAFETY_FILTER, "scene": scene},
-                      pipeline.path)  # fmt: skip
+        table = {**(safety or {}), "plugin": SAFETY_FILTER, "scene": scene}
+        _insert_after(filters, _AFTER[SAFETY_FILTER], table, pipeline.path)
     return raw
 
 
@@ -165,9 +179,10 @@ def build_variant(
     seed: int,
     time_limit: float | None,
     model: Path | None = None,
+    safety: Mapping[str, Any] | None = None,
 ) -> PipelineConfig:
     """One trial's pipeline, validated and chain-checked like `assistio check` does."""
-    raw = variant_tables(pipeline, condition, model, world_scene(pipeline))
+    raw = variant_tables(pipeline, condition, model, world_scene(pipeline), safety)
     raw = adl_run.overridden(pipeline, raw, severity=severity, seed=seed, time_limit=time_limit)
     cfg = config.variant(pipeline, raw)
     check_chain(cfg)
@@ -405,7 +420,8 @@ class IaMapAdl(Study):
         severity, seed = self.users()[0] if self.users() else ("mild", 0)
         for condition in self.options.conditions:
             cfg = build_variant(pipeline, condition, severity=severity, seed=seed,
-                                time_limit=self.options.time_limit)  # fmt: skip
+                                time_limit=self.options.time_limit,
+                                safety=self.options.safety)  # fmt: skip
             lines.append(f"{condition.label}: " + " -> ".join(f.plugin for f in cfg.filters))
         lines.append(f"{len(self.users())} users x {len(self.options.conditions)} conditions; "
                      f"results in {self.out_dir(pipeline)}")  # fmt: skip
@@ -415,46 +431,103 @@ class IaMapAdl(Study):
         """Train, run every trial, print and save the table; 1 if any run failed."""
         options, out_dir = self.options, self.out_dir(pipeline)
         quiet = bool(getattr(args, "quiet", False))
-        time_limit = getattr(args, "duration", None) or options.time_limit
         record = getattr(args, "record", None)
         self.check(pipeline)  # fail on a bad variant before any training
         users = self.users()
         print(f"ia-map-adl: {len(users)} users x {len(options.conditions)} conditions "
               f"({', '.join(c.label for c in options.conditions)})", flush=True)  # fmt: skip
-        needs_model = any(c.interface_aware for c in options.conditions)
-        trials: list[Trial] = []
-        failed = 0
-        for severity, seed in users:
-            model: Path | None = None
-            if needs_model:
-                model = model_path(out_dir, severity, seed, options)
-                if model.exists():
-                    print(f"  {severity} seed {seed}: model {model} (cached)", flush=True)
-                else:
-                    started = time.perf_counter()
-                    train_user(severity, seed, options, model)
-                    print(f"  {severity} seed {seed}: trained {model} in "
-                          f"{time.perf_counter() - started:.0f} s", flush=True)  # fmt: skip
-            for condition in options.conditions:
-                cfg = build_variant(pipeline, condition, severity=severity, seed=seed,
-                                    time_limit=time_limit, model=model)  # fmt: skip
-                log = None
-                if record is not None:
-                    Path(record).mkdir(parents=True, exist_ok=True)
-                    log = Path(record) / f"{condition.value}-{severity}-{seed}.mcap"
-                status = StatusLine(enabled=False if quiet else None)
-                report = adl_run.run(cfg, record=log, status=status)
-                trial = trial_of(condition, report)
-                trials.append(trial)
-                if report.exit_code != 0:
-                    failed += 1
-                    print(f"    {condition.label}: run failed: {report.run.reason}",
-                          file=sys.stderr, flush=True)  # fmt: skip
-                print(f"    {condition.label}: {trial.outcome}, {trial.time_s:.1f} s, "
-                      f"{trial.collisions} collisions, {trial.mode_switches} mode switches "
-                      f"({trial.unintended_switches} unintended)", flush=True)  # fmt: skip
+        models = self._models(out_dir) if any(c.interface_aware for c in options.conditions) else {}
+        jobs = [
+            TrialJob(
+                pipeline=str(pipeline.path), tables=dict(pipeline.raw), condition=condition, severity=severity, seed=seed,
+                time_limit=getattr(args, "duration", None) or options.time_limit,
+                model=str(models[severity, seed]) if condition.interface_aware else None,
+                safety=dict(options.safety),
+                record=str(Path(record) / f"{condition.value}-{severity}-{seed}.mcap")
+                if record is not None else None,
+            )
+            for severity, seed in users
+            for condition in options.conditions
+        ]  # fmt: skip
+        outcomes = run_trials(jobs, options.jobs, quiet=quiet)
+        trials = [outcome.trial for outcome in outcomes]
         print(format_table(trials))
         for path in save(trials, out_dir):
             print(f"saved: {path}")
-        return 1 if failed else 0
+        return 1 if any(outcome.failed for outcome in outcomes) else 0
 
+    def _models(self, out_dir: Path) -> dict[tuple[str, int], Path]:
+        """Every user's model, trained unless cached."""
+        models = {}
+        for severity, seed in self.users():
+            model = model_path(out_dir, severity, seed, self.options)
+            if model.exists():
+                print(f"  {severity} seed {seed}: model {model} (cached)", flush=True)
+            else:
+                started = time.perf_counter()
+                train_user(severity, seed, self.options, model)
+                print(f"  {severity} seed {seed}: trained {model} in "
+                      f"{time.perf_counter() - started:.0f} s", flush=True)  # fmt: skip
+            models[severity, seed] = model
+        return models
+
+
+# --- running trials --------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class TrialJob:
+    """Everything one trial needs, as plain values a worker process can rebuild it from."""
+
+    pipeline: str  # the study file: where relative paths start
+    tables: dict[str, Any]  # its parsed TOML
+    condition: Condition
+    severity: str
+    seed: int
+    time_limit: float | None
+    model: str | None
+    safety: dict[str, Any]
+    record: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class TrialOutcome:
+    trial: Trial
+    failed: bool
+    reason: str
+
+
+def run_job(job: TrialJob, *, quiet: bool = True) -> TrialOutcome:
+    """One trial: the study's pipeline variant for this user and condition, run to its end."""
+    pipeline = config.build(job.tables, Path(job.pipeline))
+    cfg = build_variant(pipeline, job.condition, severity=job.severity, seed=job.seed,
+                        time_limit=job.time_limit,
+                        model=Path(job.model) if job.model is not None else None,
+                        safety=job.safety)  # fmt: skip
+    if job.record is not None:
+        Path(job.record).parent.mkdir(parents=True, exist_ok=True)
+    status = StatusLine(enabled=False if quiet else None)
+    report = adl_run.run(cfg, record=job.record, status=status)
+    return TrialOutcome(trial_of(job.condition, report), report.exit_code != 0, report.run.reason)
+
+
+def run_trials(jobs: Sequence[TrialJob], workers: int, *, quiet: bool) -> list[TrialOutcome]:
+    """Every job, `workers` at a time; printed as each ends, returned in the jobs' order."""
+    if workers <= 1 or len(jobs) <= 1:
+        return [_report(job, run_job(job, quiet=quiet)) for job in jobs]
+    # Fresh interpreters: the parent has torch (training) and threads; forking those is unsafe.
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = [pool.submit(run_job, job) for job in jobs]
+        return [_report(job, future.result()) for job, future in zip(jobs, futures, strict=True)]
+
+
+def _report(job: TrialJob, outcome: TrialOutcome) -> TrialOutcome:
+    trial = outcome.trial
+    if outcome.failed:
+        print(f"    {job.condition.label} {trial.user}: run failed: {outcome.reason}",
+              file=sys.stderr, flush=True)  # fmt: skip
+    print(f"    {job.condition.label} {trial.user}: {trial.outcome}, {trial.time_s:.1f} s, "
+          f"{trial.collisions} collisions, {trial.mode_switches} mode switches "
+          f"({trial.unintended_switches} unintended)", flush=True)  # fmt: skip
+    return outcome
