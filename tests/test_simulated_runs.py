@@ -95,7 +95,9 @@ sim = "ur"
 
 def test_an_unknown_clock_is_a_configuration_error(tmp_path: Path) -> None:
     path = tmp_path / "p.toml"
-    path.write_text('[pipeline]\nclock = "fast"\n[interface]\nplugin = "scripted"\n'
-                    'steps = [{ t = 0.0, channels = [0.0] }]\n[arm]\nplugin = "ideal-arm"\n')  # fmt: skip
+    path.write_text(
+        '[pipeline]\nclock = "fast"\n[interface]\nplugin = "scripted"\n'
+        'steps = [{ t = 0.0, channels = [0.0] }]\n[arm]\nplugin = "ideal-arm"\n'
+    )
     with pytest.raises(config.ConfigurationError, match=r"\[pipeline\] clock"):
         config.load(path)

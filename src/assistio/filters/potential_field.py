@@ -21,9 +21,9 @@ along the object or leaves it but never enters it on the user's command.
 The output is v_cut + v_rep (angular part untouched). While the user commands no motion
 at all the twist passes unchanged (unless `repel_at_rest`): the assistance bends the
 user's motion but never moves the arm on its own, so a hand held still near a surface,
-say to close the fingers around a cup on a shelf floor, stays where the user put it. Repulsion only ever adds
-velocity along n and the cut only raises u·n, so with one object in range the
-output never moves towards it more than the user's twist did.
+say to close the fingers around a cup on a shelf floor, stays where the user put it.
+Repulsion only ever adds velocity along n and the cut only raises u·n, so with one
+object in range the output never moves towards it more than the user's twist did.
 
 Control points other than the tool frame (`frames`, e.g. the wrist or finger links)
 have their repulsion applied as a translation of the tool: a pure translation moves

@@ -439,7 +439,8 @@ class IaMapAdl(Study):
         models = self._models(out_dir) if any(c.interface_aware for c in options.conditions) else {}
         jobs = [
             TrialJob(
-                pipeline=str(pipeline.path), tables=dict(pipeline.raw), condition=condition, severity=severity, seed=seed,
+                pipeline=str(pipeline.path), tables=dict(pipeline.raw), condition=condition,
+                severity=severity, seed=seed,
                 time_limit=getattr(args, "duration", None) or options.time_limit,
                 model=str(models[severity, seed]) if condition.interface_aware else None,
                 safety=dict(options.safety),
