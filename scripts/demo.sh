@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The demo: a scripted operator drives the simulated arm for 10 s; the log is then inspected.
+# The main demo: the interface-aware paper's ADL study, short version. One simulated
+# sip/puff user gets their own interface-aware model, then does the shelf/cup task on the
+# emulated Jaco under the four conditions, on the simulated clock; the table is printed.
 set -euo pipefail
-ASSISTIO_WITH_TORCH=0 source "$(dirname "$0")/_env.sh"
+source "$(dirname "$0")/_env.sh"
 cd "$ROOT"
-assistio run sims/demo/demo.toml --record demo.mcap
-assistio inspect demo.mcap
+assistio run sims/studies/ia-map-adl-quick.toml --quiet "$@"
