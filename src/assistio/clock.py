@@ -143,8 +143,9 @@ class SimulatedClock:
     def sleep_until(self, deadline: float) -> None:
         me = self._me()
         with self._lock:
-            self._park(me, max(deadline, self._now), None)
-        self._await_turn(me)
+            kept = self._park(me, max(deadline, self._now), None)
+        if not kept:
+            self._await_turn(me)
 
     # Waits ------------------------------------------------------------------------------
     def wait_event(self, event: Event, timeout: float | None) -> bool:
@@ -154,18 +155,20 @@ class SimulatedClock:
                 return True
             if timeout is not None and timeout <= 0.0:
                 return False
-            self._park(me, self._deadline(timeout), event)
-        self._await_turn(me)
+            kept = self._park(me, self._deadline(timeout), event)
+        if not kept:
+            self._await_turn(me)
         return event.is_set()
 
     def wait_condition(self, condition: Condition, timeout: float | None) -> bool:
         """Release the condition's lock, wait for a notify or the timeout, re-acquire."""
         me = self._me()
         with self._lock:
-            self._park(me, self._deadline(timeout), condition)
+            kept = self._park(me, self._deadline(timeout), condition)
         condition._lock.release()
         try:
-            self._await_turn(me)
+            if not kept:
+                self._await_turn(me)
         finally:
             condition._lock.acquire()
         return me.notified
@@ -241,7 +244,8 @@ class SimulatedClock:
     def _deadline(self, timeout: float | None) -> float | None:
         return None if timeout is None else self._now + max(timeout, 0.0)
 
-    def _park(self, me: _Participant, deadline: float | None, waitable: object | None) -> None:
+    def _park(self, me: _Participant, deadline: float | None, waitable: object | None) -> bool:
+        """Wait for `waitable` or `deadline`; True if the turn came straight back to `me`."""
         if self._holder is not me:
             raise RuntimeError(f"thread {me.name!r} waits without holding the turn")
         me.notified = False
@@ -250,18 +254,20 @@ class SimulatedClock:
         if waitable is not None:
             me.waiting_on = waitable
             self._waiters.setdefault(id(waitable), []).append(me)
-        self._pass_turn()
+        return self._pass_turn(me)
 
-    def _pass_turn(self) -> None:
+    def _pass_turn(self, parking: _Participant | None = None) -> bool:
+        """Give the turn to the next participant; wake it unless it is `parking` itself
+        (a thread alone at the earliest deadline just carries on)."""
         self._holder = None
         if self._closed:
-            return
+            return False
         while True:
             if self._ready:
                 nxt = self._ready.popleft()
                 break
             if not self._timers:
-                return  # every participant waits for something no participant will do
+                return False  # every participant waits for something none of them will do
             deadline, _, token, nxt = heapq.heappop(self._timers)
             if token != nxt.token:
                 continue  # woken earlier by a notify, or gone
@@ -271,7 +277,10 @@ class SimulatedClock:
         nxt.token += 1
         self._holder = nxt
         self.handoffs += 1
+        if nxt is parking:
+            return True
         nxt.go.set()
+        return False
 
     def _unwait(self, participant: _Participant) -> None:
         waitable, participant.waiting_on = participant.waiting_on, None
