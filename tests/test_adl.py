@@ -292,7 +292,7 @@ def test_a_held_cup_hitting_the_shelf_counts_as_a_collision(
     assert all(d == np.inf for (_, obj), d in distances.items() if obj == "cup")  # in the hand
     grip(world, 2.0)  # let go: the arm's pairs with the cup count again, the cup's own do not
     distances = world.checker.distances()
-    assert np.isfinite(distances[("j2s7s300_link_7_0", "cup")])
+    assert np.isfinite(distances[("j2s7s300_link_6_0", "cup")])
     assert distances[("cup", "shelf_top")] == np.inf
 
 
