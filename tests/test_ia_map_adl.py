@@ -81,6 +81,32 @@ def test_a_study_pipeline_with_an_assisting_filter_is_refused(tmp_path: Path) ->
         build_variant(cfg, Condition.STD_MAP, severity="mild", seed=0, time_limit=None)
 
 
+def test_the_safety_options_reach_the_filter(tmp_path: Path) -> None:
+    base = config.load(FULL)
+    options = base.study.options.safety  # type: ignore[union-attr]
+    assert options == {"influence_distance": 0.05, "gain": 1e-6, "stop_distance": 0.01}
+    cfg = build_variant(base, Condition.STD_MAP_SAFETY, severity="mild", seed=0,
+                        time_limit=None, safety=options)  # fmt: skip
+    field = {f.plugin: f.options for f in cfg.filters}["potential-field-safety"]
+    assert (field.influence_distance, field.gain, field.stop_distance) == (0.05, 1e-6, 0.01)  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize(
+    "line, problem",
+    [
+        ("bogus = 1", r"\[study\] \(ia-map-adl\) safety: .*bogus: Extra inputs"),
+        ("max_speed = -1.0", r"safety: .*max_speed: Input should be greater than 0"),
+        ('scene = "table"', r"safety: .*leave out 'plugin' and 'scene'"),
+    ],
+)
+def test_bad_safety_options_are_named_as_the_studys(
+    tmp_path: Path, line: str, problem: str
+) -> None:
+    text = QUICK.read_text().replace("[study.safety]\n", f"[study.safety]\n{line}\n")
+    with pytest.raises(ConfigurationError, match=problem):
+        config.parse(text, tmp_path / "study.toml")
+
+
 def test_the_shipped_studies_check_and_have_enough_users() -> None:
     full, quick = config.load(FULL), config.load(QUICK)
     plan = study.create(full)

@@ -38,7 +38,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import Field
+from pydantic import Field, ValidationError, field_validator
 
 from assistio import config, registry
 from assistio.config import PipelineConfig
@@ -101,6 +101,23 @@ class IaMapAdlConfig(PluginConfig):
     safety: dict[str, Any] = Field(default_factory=dict)
     #: Trials run at once, each in its own process (a simulated clock keeps them exact).
     jobs: Annotated[int, Field(ge=1)] = 1
+
+    @field_validator("safety")
+    @classmethod
+    def _safety_options(cls, value: dict[str, Any]) -> dict[str, Any]:
+        """The filter's own options, checked here so an error names [study.safety]."""
+        from assistio.filters.potential_field import PotentialFieldConfig
+
+        if "scene" in value or "plugin" in value:
+            raise ValueError("the Safety filter and its scene are the study's: leave out "
+                             "'plugin' and 'scene'")  # fmt: skip
+        try:
+            PotentialFieldConfig.model_validate({"scene": "empty", **value})
+        except ValidationError as exc:
+            problem = exc.errors()[0]
+            where = ".".join(str(part) for part in problem["loc"])
+            raise ValueError(f"{where}: {problem['msg']}") from None
+        return value
 
 
 @dataclass(frozen=True, slots=True)
