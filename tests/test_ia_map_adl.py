@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import math
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from assistio import config, study
@@ -23,6 +25,7 @@ from assistio_sims.studies.ia_map_adl import (
     IaMapAdlConfig,
     Trial,
     build_variant,
+    collection_session,
     format_table,
     model_path,
     save,
@@ -119,11 +122,19 @@ def test_the_shipped_studies_check_and_have_enough_users() -> None:
     assert len(quick_plan.options.conditions) == 4
 
 
-def test_the_cached_model_depends_on_the_training_settings(tmp_path: Path) -> None:
-    a = model_path(tmp_path, "mild", 0, IaMapAdlConfig())
-    assert a == model_path(tmp_path, "mild", 0, IaMapAdlConfig())
-    assert a != model_path(tmp_path, "mild", 0, IaMapAdlConfig(epochs=3))
-    assert a != model_path(tmp_path, "mild", 1, IaMapAdlConfig())
+def test_the_cached_model_depends_on_the_training_settings_and_the_session(
+    tmp_path: Path,
+) -> None:
+    short = IaMapAdlConfig(collection_sets=2, familiarisation_s=0.0)
+    session = collection_session("mild", 0, short)
+    a = model_path(tmp_path, "mild", 0, short, session)
+    assert a == model_path(tmp_path, "mild", 0, short, collection_session("mild", 0, short))
+    assert a != model_path(tmp_path, "mild", 0, short.model_copy(update={"epochs": 3}), session)
+    assert a != model_path(tmp_path, "mild", 1, short, session)
+    relabelled = dataclasses.replace(session, intended=np.roll(session.intended, 1))
+    assert a != model_path(tmp_path, "mild", 0, short, relabelled)
+    other = collection_session("mild", 1, short)
+    assert a.name[-20:] != model_path(tmp_path, "mild", 0, short, other).name[-20:]
 
 
 def _trial(condition: Condition, seed: int, outcome: str, time_s: float, collisions: int,

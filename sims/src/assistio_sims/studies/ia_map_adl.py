@@ -38,6 +38,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 from pydantic import Field, ValidationError, field_validator
 
 from assistio import config, registry
@@ -47,6 +48,8 @@ from assistio.pipeline import check_chain
 from assistio.plugin import PluginConfig
 from assistio.status import StatusLine
 from assistio.study import Study
+from assistio.usermodel import modelfile
+from assistio.usermodel.dataset import Collection
 from assistio_sims import adl_run
 from assistio_sims.operators.sip_puff import Severity
 from assistio_sims.world import WorldSim
@@ -214,27 +217,36 @@ def _training_overrides(options: IaMapAdlConfig) -> dict[str, int]:
     return {k: getattr(options, k) for k in keys if getattr(options, k) is not None}
 
 
-def model_path(out_dir: Path, severity: str, seed: int, options: IaMapAdlConfig) -> Path:
-    """The cached model of one user; the name carries the settings it was trained with."""
-    settings = {"sets": options.collection_sets, "familiarisation_s": options.familiarisation_s,
-                **_training_overrides(options)}  # fmt: skip
-    digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:8]
-    return out_dir / "models" / f"{severity}-seed{seed}-{digest}.safetensors"
-
-
-def train_user(severity: str, seed: int, options: IaMapAdlConfig, path: Path) -> Path:
-    """Simulate the user's collection session (session 0) and train their model."""
+def collection_session(severity: str, seed: int, options: IaMapAdlConfig) -> Collection:
+    """The user's simulated collection session (session 0): what their model learns from."""
     from assistio.collection import TaskSettings
-    from assistio.usermodel import modelfile
-    from assistio.usermodel.training import TrainingConfig, train
     from assistio_sims.operators.collection_user import simulated_session
 
     settings = TaskSettings(sets=options.collection_sets,
                             familiarisation_s=options.familiarisation_s)  # fmt: skip
-    collection = simulated_session(severity, seed, 0, settings)
+    return simulated_session(severity, seed, 0, settings)
+
+
+def model_path(
+    out_dir: Path, severity: str, seed: int, options: IaMapAdlConfig, session: Collection
+) -> Path:
+    """The cached model of one user. Its name carries a digest of the training settings
+    and of the session itself, so a change to the simulated person (their signal or
+    their labels) trains a new model instead of reusing a stale one."""
+    settings = {"format": modelfile.VERSION, **_training_overrides(options)}
+    digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
+    for array in (session.t, session.pressure, session.intended, session.prompt, session.phase):
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return out_dir / "models" / f"{severity}-seed{seed}-{digest.hexdigest()[:8]}.safetensors"
+
+
+def train_user(session: Collection, seed: int, options: IaMapAdlConfig, path: Path) -> Path:
+    """Train the user's model on their collection session and save it at `path`."""
+    from assistio.usermodel.training import TrainingConfig, train
+
     training = dataclasses.replace(TrainingConfig(), holdout=0.0, seed=seed,
                                    **_training_overrides(options))  # fmt: skip
-    result = train(collection, training)
+    result = train(session, training)
     path.parent.mkdir(parents=True, exist_ok=True)
     return modelfile.save(path, result.model)
 
@@ -478,12 +490,13 @@ class IaMapAdl(Study):
         """Every user's model, trained unless cached."""
         models = {}
         for severity, seed in self.users():
-            model = model_path(out_dir, severity, seed, self.options)
+            session = collection_session(severity, seed, self.options)
+            model = model_path(out_dir, severity, seed, self.options, session)
             if model.exists():
                 print(f"  {severity} seed {seed}: model {model} (cached)", flush=True)
             else:
                 started = time.perf_counter()
-                train_user(severity, seed, self.options, model)
+                train_user(session, seed, self.options, model)
                 print(f"  {severity} seed {seed}: trained {model} in "
                       f"{time.perf_counter() - started:.0f} s", flush=True)  # fmt: skip
             models[severity, seed] = model
