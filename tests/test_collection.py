@@ -283,9 +283,58 @@ def test_a_simulated_collection_writes_a_valid_7_minute_file(tmp_path: Path) -> 
     assert len(np.unique(prompt[(phase == 1) & (prompt >= 0)])) == 96
     labels = np.bincount(data["intended"][phase == 1], minlength=5)
     assert np.all(labels > 500)  # every action is represented, hard ones too
-    # The ground truth is the person's intent: it differs from the prompt shown.
-    shown = np.full(len(t), ACTIONS.index(S.NULL))
-    assert not np.array_equal(shown, data["intended"])
+    # The prompts shown are in the metadata; the ground truth is what the person does,
+    # which follows them after a reaction, so it mostly but not always agrees.
+    prompts = {p["index"]: ACTIONS.index(S(p["action"])) for p in loaded.meta["prompts"]}
+    assert len(prompts) == len(np.unique(prompt[prompt >= 0]))
+    shown = np.array([prompts.get(int(k), ACTIONS.index(S.NULL)) for k in prompt])
+    agree = (shown == data["intended"])[phase == 1].mean()
+    assert 0.7 < agree < 0.97
+
+
+def test_the_recorder_keeps_every_prompt_with_its_timing() -> None:
+    task = CollectionTask(QUICK, seed=1)
+    recorder = Recorder()
+    k = 0
+    while not task.done:
+        recorder.add(k * DT + 5.0, 0.0, task.step(k * DT + 5.0, ideal(task.view)), S.NULL)
+        k += 1
+    prompts = recorder.collection({"source": "test"}).meta["prompts"]
+    assert [(p["index"], p["action"]) for p in prompts] == [
+        (r.index, str(r.action)) for r in task.results
+    ]
+    for p, r in zip(prompts, task.results, strict=True):  # file time starts at the first sample
+        assert p["start"] == pytest.approx(r.start - 5.0, abs=DT)
+        assert p["start"] <= p["end"] <= r.end - 5.0 + 1e-6
+    data = recorder.arrays()
+    first = prompts[3]
+    inside = np.flatnonzero(data["prompt"] == first["index"])
+    assert data["t"][inside[[0, -1]]] == pytest.approx([first["start"], first["end"]])
+    assert set(data["intended"]) == {ACTIONS.index(S.NULL)}  # the label given, not the prompt
+
+
+def test_a_simulated_label_starts_when_the_person_reacts() -> None:
+    """The prompt comes first; the label changes when the pressure starts to follow it."""
+    from assistio_sims.operators.collection_user import collect, person
+
+    settings = TaskSettings(sets=8, familiarisation_s=0.0, break_s=1.0)
+    recorder, task = collect("moderate", seed=2, settings=settings)
+    data, prompts = recorder.arrays(), recorder.prompts()
+    labels, pressure = data["intended"], data["pressure"]
+    profile = person("moderate", 2)
+    delays = []
+    for p in prompts:
+        action = ACTIONS.index(SipPuff(p["action"]))
+        if p["action"] == "null":
+            continue
+        shown = np.flatnonzero(data["prompt"] == p["index"])
+        assert labels[shown[0]] != action  # at the prompt the person is still at rest
+        onset = shown[0] + np.argmax(labels[shown[0] :] == action)
+        assert np.all(labels[shown[0] : onset] == ACTIONS.index(S.NULL))
+        assert np.abs(pressure[onset + 2]) > np.abs(pressure[onset - 1])  # it starts moving
+        delays.append((onset - shown[0]) * DT)
+    assert len(delays) > 12
+    assert profile.reaction_s <= min(delays) and max(delays) < profile.reaction_s + 0.6
 
 
 # CLI --------------------------------------------------------------------------------------------

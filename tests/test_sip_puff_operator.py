@@ -89,8 +89,78 @@ def test_a_soft_intent_during_a_pulse_follows_it() -> None:
         for _ in range(round(seconds * RATE)):
             op.step(action)
             labels.append(op.label)
-    assert labels[0] == S.HARD_SIP and labels[-1] == S.SOFT_PUFF and not op.busy
+    assert labels[0] == S.NULL and S.HARD_SIP in labels  # the pulse starts after the reaction
+    assert labels[-1] == S.SOFT_PUFF and not op.busy
     assert classify(op.pressure, BREEZE) == S.SOFT_PUFF
+
+
+def quiet(severity: Severity) -> object:
+    """The severity's timing without any randomness in the pressure."""
+    return dataclasses.replace(
+        PROFILES[severity], level_spread=0, wander_std=0, lapse_per_s=0, rest_noise=0,
+        tremor=0, accidental_hard_per_min=0, hard_spread=0, wrong_direction_p=0,
+    )  # fmt: skip
+
+
+def run(op: SipPuffOperator, plan: list[tuple[SipPuff, float]]) -> tuple[np.ndarray, list]:
+    pressure, labels = [], []
+    for action, seconds in plan:
+        for _ in range(round(seconds * RATE)):
+            pressure.append(op.step(action))
+            labels.append(op.label)
+    return np.array(pressure), labels
+
+
+@pytest.mark.parametrize("severity", [Severity.MILD, Severity.SEVERE])
+def test_the_label_changes_when_the_person_starts_acting(severity: Severity) -> None:
+    """Until the reaction the person is still doing the previous action, then the new one."""
+    op = SipPuffOperator(quiet(severity), seed=0)  # type: ignore[arg-type]
+    p, labels = run(op, [(S.NULL, 1.0), (S.SOFT_SIP, 2.0), (S.SOFT_PUFF, 2.0)])
+    prof, start, change = op.profile, round(RATE), round(3 * RATE)
+    onset = start + labels[start:].index(S.SOFT_SIP)
+    assert (onset - start) / RATE == pytest.approx(
+        prof.reaction_s + prof.lag_s_per_unit * prof.soft_level, abs=1.5 / RATE
+    )
+    assert set(labels[start:onset]) == {S.NULL} and np.all(p[:onset] == 0)
+    assert p[onset] > 0  # the first soft-sip sample is the first that moves
+    switch = change + labels[change:].index(S.SOFT_PUFF)
+    assert (switch - change) / RATE == pytest.approx(
+        prof.reaction_s + prof.lag_s_per_unit * 2 * prof.soft_level, abs=1.5 / RATE
+    )
+    assert set(labels[onset:switch]) == {S.SOFT_SIP}
+    assert p[switch - 1] == pytest.approx(prof.soft_level)  # still holding the sip
+    assert p[switch] < p[switch - 1] and set(labels[switch:]) == {S.SOFT_PUFF}
+
+
+@pytest.mark.parametrize("severity", [Severity.MILD, Severity.SEVERE])
+def test_a_hard_label_covers_the_pulse_produced_not_its_release(severity: Severity) -> None:
+    op = SipPuffOperator(quiet(severity), seed=0)  # type: ignore[arg-type]
+    p, labels = run(op, [(S.NULL, 1.0), (S.HARD_PUFF, 0.2), (S.NULL, 2.0)])
+    (pulse,) = segments(labels, S.HARD_PUFF)
+    prof = op.profile
+    assert set(labels[: pulse.start]) == {S.NULL} and np.all(p[: pulse.start] == 0)
+    assert (pulse.start - RATE) / RATE == pytest.approx(
+        prof.reaction_s + prof.lag_s_per_unit * prof.hard_level, abs=1.5 / RATE
+    )
+    assert p[pulse.start] < 0  # the first hard sample is the first that moves
+    peak = -prof.hard_level
+    rise = [k for k in pulse if p[k] > peak]
+    assert np.all(np.diff(p[rise]) < 0) and p[pulse.stop - 1] == pytest.approx(peak)
+    held = (len(pulse) - len(rise)) / RATE  # the hold varies by 20 % from pulse to pulse
+    assert 0.5 * prof.pulse_hold_s < held < 1.6 * prof.pulse_hold_s
+    # The release, through the dead and the soft band, is the person back at rest.
+    after = p[pulse.stop :]
+    assert set(labels[pulse.stop :]) == {S.NULL}
+    assert np.any(np.abs(after) <= BREEZE.soft_max) and np.any(np.abs(after) > BREEZE.soft_max)
+    assert np.all(np.diff(after[after < -0.01]) > 0)
+
+
+def test_a_wrong_way_pulse_keeps_the_intended_label() -> None:
+    profile = dataclasses.replace(quiet(Severity.SEVERE), wrong_direction_p=1.0)  # type: ignore[arg-type]
+    op = SipPuffOperator(profile, seed=0)
+    p, labels = run(op, [(S.NULL, 0.5), (S.HARD_SIP, 0.2), (S.NULL, 1.5)])
+    (pulse,) = segments(labels, S.HARD_SIP)
+    assert np.all(p[pulse] < 0) and p.min() == pytest.approx(-profile.hard_level)
 
 
 def test_hard_pulses_are_shorter_than_soft_holds() -> None:

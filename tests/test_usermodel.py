@@ -150,18 +150,28 @@ def test_split_by_time_drops_straddling_windows(short: Collection) -> None:
 def test_upsampling_balances_with_noise(short: Collection) -> None:
     windows = build_windows(short)
     arrays = training_arrays(windows, seed=1)
-    labelled = arrays.y[arrays.y >= 0]
-    counts = np.bincount(labelled, minlength=len(OUTPUTS))
     plain = training_arrays(windows, seed=1, balance=False)
     before = np.bincount(plain.y[plain.y >= 0], minlength=len(OUTPUTS))
+    counts = np.bincount(arrays.y[arrays.y >= 0], minlength=len(OUTPUTS))
     for c in dataset.HARD_OUTPUTS:  # the short hard actions as frequent as the commonest
-        assert before[c] < counts[c] == counts.max()
+        assert before[c] < before.max() and counts[c] == pytest.approx(before.max(), rel=0.03)
     assert (plain.y >= 0).sum() == len(windows.non_null()) and len(plain.y) < len(arrays.y)
     extra = arrays.x[len(plain.y) :]
     assert not np.isin(extra[:, :, 0], plain.x[:, :, 0]).all()  # noisy copies
     np.testing.assert_array_equal(extra[:, :, 1:].sum(-1), dataset.ACTION_SCALE)
     again = training_arrays(windows, seed=1)
     np.testing.assert_array_equal(again.x, arrays.x)  # seeded
+
+
+def test_dead_band_nulls_are_copied_with_the_hard_windows(short: Collection) -> None:
+    """A pulse's release keeps its odds against the pulse: both are copied at one rate."""
+    windows = build_windows(short)
+    arrays, plain = training_arrays(windows, seed=1), training_arrays(windows, balance=False)
+    hard = [np.isin(a.y, dataset.HARD_OUTPUTS).sum() for a in (plain, arrays)]
+    null = [(a.y == dataset.NO_OUTPUT).sum() for a in (plain, arrays)]
+    assert null[0] > 50 and null[1] / null[0] == pytest.approx(hard[1] / hard[0], rel=0.05)
+    soft = [((a.y >= 0) & ~np.isin(a.y, dataset.HARD_OUTPUTS)).sum() for a in (plain, arrays)]
+    assert soft[1] == soft[0]  # the soft actions are not copied
 
 
 def test_null_windows_are_the_dead_band_ones(short: Collection) -> None:

@@ -7,13 +7,14 @@ and Table II per person; the verdict checks the paper's claims: the interface-aw
 beats the standard map for every person, and on average wrong-confident <= 1 % and
 correct-confident >= 90 % (averaged over actions as in Table II, then over people).
 
-People are independent, so `jobs` > 1 trains several at once, splitting the threads.
+People are independent, so `jobs` > 1 trains several at once. Each trains on one thread,
+the default model's setting (`TrainingConfig.threads`: more threads only spin against
+each other on a busy machine).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -74,7 +75,8 @@ def verdict(results: Sequence[PersonResult]) -> list[tuple[bool, str]]:
 def format_report(results: Sequence[PersonResult]) -> str:
     """One row per person, averages per severity and overall, then the verdict."""
     header = (f"{'severity':<9} {'seed':>4} {'std acc':>8} {'IA acc':>7} {'corr-conf':>9} "
-              f"{'wrong-conf':>10} {'wrong-unc':>9} {'epochs':>6} {'train s':>7}")  # fmt: skip
+              f"{'wrong-conf':>10} {'(wrong-way)':>11} {'wrong-unc':>9} {'epochs':>6} "
+              f"{'train s':>7}")  # fmt: skip
 
     def row(name: str, seed: str, group: Sequence[PersonResult]) -> str:
         e = [r.evaluation for r in group]
@@ -83,6 +85,7 @@ def format_report(results: Sequence[PersonResult]) -> str:
             f"{100 * np.mean([x.interface_aware for x in e]):6.1f}% "
             f"{np.mean([x.correct_confident for x in e]):8.1f}% "
             f"{np.mean([x.wrong_confident for x in e]):9.2f}% "
+            f"{np.mean([x.wrong_confident_wrong_way for x in e]):10.2f}% "
             f"{np.mean([x.wrong_uncertain for x in e]):8.1f}% "
             f"{np.mean([r.epochs for r in group]):6.0f} "
             f"{np.mean([r.train_seconds for r in group]):7.0f}"
@@ -95,25 +98,30 @@ def format_report(results: Sequence[PersonResult]) -> str:
         lines.append(row(severity, "mean", [r for r in results if r.severity == severity]))
     lines.append(row("all", "mean", results))
     lines.append("(accuracies over every window of the test session; the confidence columns are")
-    lines.append(" Table II's, averaged over the four prompted actions)")
+    lines.append(" Table II's, averaged over the four prompted actions; '(wrong-way)' is the")
+    lines.append(" part of wrong-conf on hard pulses blown the wrong way, like the other action)")
     for ok, text in verdict(results):
         lines.append(f"{'PASS' if ok else 'FAIL'}  {text}")
     return "\n".join(lines)
 
 
-def main(severities: Sequence[str] = SEVERITIES, seeds: int = 5, *, epochs: int | None = None,
+def main(severities: Sequence[str] = SEVERITIES, seeds: int | Sequence[int] = 5, *,
+         epochs: int | None = None,
          quick: bool = False, jobs: int = 1, plot_path: str | Path | None = None,
          check: bool = False) -> int:  # fmt: skip
-    """Run the study and print the report; with `check`, exit 1 unless every criterion holds."""
+    """Run the study and print the report; with `check`, exit 1 unless every criterion holds.
+
+    `seeds` is how many people per severity (seeds 0..n-1), or which seeds.
+    """
     settings = QUICK_SETTINGS if quick else TaskSettings(familiarisation_s=30.0)
-    cores = os.cpu_count() or 1
     model: dict[str, float | int] = dict(QUICK_MODEL) if quick else {}
-    model["threads"] = max(1, cores // max(1, jobs))
     if epochs is not None:
         model["epochs"] = epochs
-    people = [(s, seed) for s in severities for seed in range(seeds)]
+    chosen = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    people = [(s, seed) for s in severities for seed in chosen]
     started = time.perf_counter()
-    print(f"ia-eval: {len(people)} simulated users ({', '.join(severities)} x {seeds} seeds), "
+    print(f"ia-eval: {len(people)} simulated users ({', '.join(severities)} x seeds "
+          f"{', '.join(map(str, chosen))}), "
           f"train on session 0, test on session 1{' (quick mode)' if quick else ''}",
           flush=True)  # fmt: skip
     if jobs > 1:

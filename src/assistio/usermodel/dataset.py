@@ -296,7 +296,8 @@ def training_arrays(
     the model learns that the fed-back action can be wrong and the pressure must decide.
 
     With `balance`, the rarer hard actions are upsampled to the count of the most frequent
-    output, each copy with Gaussian noise (std `noise`) on ρ, as the paper does.
+    output, each copy with Gaussian noise (std `noise`) on ρ, as the paper does, and the
+    dead-band null windows with them (see `_upsample_hard`).
     """
     rng = np.random.default_rng([seed, 11])
     keep = windows.target != NULL
@@ -325,20 +326,29 @@ def _upsample_hard(
     rng: np.random.Generator,
     noise: float,
 ) -> tuple[npt.NDArray[np.float32], IntArray, IntArray]:
+    """Noisy copies that make each hard action as frequent as the commonest output.
+
+    The dead-band nulls (`NO_OUTPUT`: mostly the release of a pulse, the rest the rise and
+    fall of a spike at rest) are copied with them at the hard actions' mean rate. They
+    come with the hard pulses and share their pressures; copying the hard labels alone
+    would multiply the odds of "hard" there, and the model would replace the release of
+    every pulse by hard, sure of it.
+    """
     counts = np.bincount(y[y >= 0], minlength=len(OUTPUTS))
-    goal = counts.max()
-    extra = [
-        rng.choice(np.flatnonzero(y == c), goal - counts[c])
-        for c in HARD_OUTPUTS
-        if 0 < counts[c] < goal
-    ]
-    if not extra:
+    hard = list(HARD_OUTPUTS)
+    if counts[hard].min() == 0 or counts[hard].max() >= counts.max():
         return pressure, previous, y
-    picks = np.concatenate(extra)
+    factor = np.ones(len(y))
+    for c in hard:
+        factor[y == c] = counts.max() / counts[c]
+    factor[y == NO_OUTPUT] = counts.max() / counts[hard].mean()
+    extra = factor - 1.0
+    copies = np.floor(extra).astype(np.int64) + (rng.random(len(y)) < extra % 1.0)
+    picks = np.repeat(np.arange(len(y)), copies)
     jitter = noise * rng.standard_normal((len(picks), WINDOW))
-    copies = np.clip(pressure[picks] + jitter, -1.0, 1.0).astype(np.float32)
+    noisy = np.clip(pressure[picks] + jitter, -1.0, 1.0).astype(np.float32)
     return (
-        np.concatenate([pressure, copies]),
+        np.concatenate([pressure, noisy]),
         np.concatenate([previous, previous[picks]]),
         np.concatenate([y, y[picks]]),
     )

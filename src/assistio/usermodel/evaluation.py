@@ -22,10 +22,19 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from assistio.usermodel.dataset import ACTIONS, OUTPUTS, TO_OUTPUT, Windows, split_by_time
+from assistio.usermodel.dataset import (
+    ACTIONS,
+    HARD_OUTPUTS,
+    OUTPUTS,
+    TO_OUTPUT,
+    Windows,
+    split_by_time,
+)
 from assistio.usermodel.runtime import Decision, UserModel, assist
 
 Ints = npt.NDArray[np.int64]
+#: The side of each output's pressure: sip positive, puff negative.
+_SIDE = np.array([1 if a.endswith("sip") else -1 for a in OUTPUTS])
 CATEGORIES = ("correct-confident", "correct-uncertain", "wrong-confident", "wrong-uncertain")
 
 
@@ -105,6 +114,18 @@ def confidence_table(
     return ConfidenceTable(tuple(actions), counts)
 
 
+def wrong_way(windows: Windows) -> npt.NDArray[np.bool_]:
+    """Windows of an intended hard action whose pressure lies on the other side.
+
+    A pulse blown the wrong way looks exactly like the other hard action, so no model can
+    get it right and a sure one is wrong-confident. A diagnostic of Table II, never a
+    filter on what is scored.
+    """
+    target = TO_OUTPUT[windows.target.astype(np.int64)]
+    hard = np.isin(target, HARD_OUTPUTS)
+    return hard & (np.sign(windows.pressure.sum(axis=1)) == -_SIDE[target])
+
+
 @dataclass(frozen=True)
 class Evaluation:
     """A model on held-out windows: both maps' accuracy (Fig. 7) and Table II."""
@@ -114,6 +135,8 @@ class Evaluation:
     interface_aware: float
     replaced: float  # share of windows where the model decided (H < ε, measured not null)
     table: ConfidenceTable
+    #: Table II counts of the windows of pulses blown the wrong way (`wrong_way`) alone.
+    wrong_way: ConfidenceTable | None = None
 
     @property
     def correct_confident(self) -> float:
@@ -127,6 +150,16 @@ class Evaluation:
     def wrong_uncertain(self) -> float:
         return float(self.table.mean_percent()[3])
 
+    @property
+    def wrong_confident_wrong_way(self) -> float:
+        """The part of `wrong_confident` (percentage points) on wrong-way pulses."""
+        if self.wrong_way is None:
+            return float("nan")
+        rows = self.table.counts.sum(axis=1)
+        present = rows > 0
+        share = 100.0 * self.wrong_way.counts[:, 2] / np.maximum(rows, 1)
+        return float(share[present].mean()) if present.any() else float("nan")
+
     def format(self) -> str:
         return "\n".join([
             f"held-out windows {self.windows}: mapping accuracy standard map "
@@ -134,6 +167,8 @@ class Evaluation:
             f" (the model decided {100 * self.replaced:.1f} % of them)",
             "model predictions on prompted windows (Table II, % of each action):",
             self.table.format(),
+            f"of the mean wrong-confident, {self.wrong_confident_wrong_way:.2f} points are hard "
+            "pulses blown the wrong way (pressure on the other side)",
         ])  # fmt: skip
 
 
@@ -207,16 +242,18 @@ def evaluate(model: UserModel, windows: Windows, epsilon: float | None = None) -
     ran, _ = closed_loop(model, windows, epsilon)
     target = windows.target.astype(np.int64)
     prompted = TO_OUTPUT[target] >= 0
-    table = confidence_table(
-        TO_OUTPUT[target[prompted]], TO_OUTPUT[ran.inferred[prompted]], ran.entropy[prompted],
-        epsilon,
-    )  # fmt: skip
+
+    def table(rows: npt.NDArray[np.bool_]) -> ConfidenceTable:
+        return confidence_table(TO_OUTPUT[target[rows]], TO_OUTPUT[ran.inferred[rows]],
+                                ran.entropy[rows], epsilon)  # fmt: skip
+
     return Evaluation(
         windows=len(windows),
         standard=accuracy(target, windows.measured),
         interface_aware=accuracy(target, ran.executed),
         replaced=float(ran.replaced.mean()) if len(windows) else float("nan"),
-        table=table,
+        table=table(prompted),
+        wrong_way=table(prompted & wrong_way(windows)),
     )
 
 

@@ -52,13 +52,18 @@ class TrainingConfig:
     #: Width of the soft confidence step at ε (see model.interface_aware_loss).
     tau: float = 0.02
     lr_factor: float = 0.8
-    lr_patience: int = 2
-    #: At most, in the first pass; early stopping usually ends sooner. With the closed-loop
+    #: Ours, as is `patience`: at lr 1e-4 the validation loss still falls by ~0.003 an
+    #: epoch late in training but jumps by 0.01-0.03 from epoch to epoch, so a short
+    #: patience (2 and 5 before) cut the rate and stopped noisy (severe) users at 10-12
+    #: epochs while they were still improving. Now the rate is cut after 4 epochs without
+    #: a better validation loss and training stops after 8: one cut, then 4 more epochs.
+    lr_patience: int = 3
+    #: At most, in the first pass; early stopping may end sooner. With the closed-loop
     #: round this keeps a 7-minute session under 5 minutes of training on one core.
-    epochs: int = 20
+    epochs: int = 24
     batch_size: int = 64
     #: Early stopping: epochs without a better validation loss.
-    patience: int = 5
+    patience: int = 8
     #: Share of the collection held out for testing (the paper's 20 %), then the share of
     #: the rest used for validation; both split by time.
     holdout: float = 0.2
@@ -68,8 +73,9 @@ class TrainingConfig:
     #: over the training windows, add them with the previous action it executed, and train
     #: on, because at run time the model is fed its own output, mistakes included.
     rounds: int = 1
-    #: At most, per closed-loop round (early stopping as in the first pass).
-    round_epochs: int = 6
+    #: At most, per closed-loop round (early stopping as in the first pass); a round's
+    #: epoch costs two of the first pass (the aggregate holds both sets).
+    round_epochs: int = 4
     #: Share of training windows with a random previous action: the fed-back action can
     #: be wrong, and a model that trusts it blindly locks onto its own mistakes.
     random_previous: float = 0.2

@@ -2,9 +2,13 @@
 
 Each 1/120 s the person looks at the task's screen (`TaskView`), intends the prompted
 action and breathes it with `SipPuffOperator`, so the recorded pressure carries the
-operation characteristics of their severity and the label is the operator's ground
-truth, not the prompt. A hard prompt that did not clear (a wrong-way or weak pulse)
-is tried again after a moment at rest, as a person would.
+operation characteristics of their severity. The label (`intended`) is the operator's
+ground truth, not the prompt: it changes when the person starts acting on a prompt,
+after their reaction time, and a hard prompt's label covers the pulse they blow, not
+the wait before it or the release after it (see `sip_puff`). The prompts themselves,
+with their timing, are kept in the file's metadata (`Recorder.prompts`). A hard prompt
+that did not clear (a wrong-way or weak pulse) is tried again after a moment at rest,
+as a person would.
 
 The pressure is quantised to the Breeze's 8-bit counts: what the driver would report,
 without running the HID emulator in real time, so a 7-minute session takes seconds.
@@ -63,7 +67,7 @@ class CollectionUser:
 
     @property
     def label(self) -> SipPuff:
-        """The ground-truth intended action of the last sample."""
+        """The ground truth of the last sample: the action the person is acting on."""
         return self.operator.label
 
     def intent(self, view: TaskView) -> SipPuff:

@@ -13,6 +13,15 @@ paper (section III-B), so filters can be tested against realistic errors:
 
 Pressure is normalised to [-1, 1], sip positive and puff negative, like the
 Breeze driver's `pressure` channel; all randomness comes from one seeded stream.
+
+The ground-truth label (`SipPuffOperator.label`) is what the person is doing, which
+changes when they start acting on a new intent, not when it is given: until their
+reaction they are, for anyone watching the interface, still doing the previous
+action (or resting). A hard action's label covers the pulse they produce, its rise
+and hold; on the release they are back to what comes next (null, or a soft action
+they have already reacted to), so the fall through the soft band is not labelled
+soft. Lapses, overshoot, accidental spikes and wrong-way pulses keep the intended
+label: those are the errors the interface-aware map is there to see through.
 """
 
 from __future__ import annotations
@@ -180,7 +189,7 @@ class SipPuffOperator:
 
     @property
     def label(self) -> SipPuff:
-        """The ground-truth intended action of the sample just produced."""
+        """The ground-truth action of the sample just produced: the one being acted on."""
         return self._label
 
     @property
@@ -205,10 +214,6 @@ class SipPuffOperator:
             self._intent = intended
             self._on_intent(intended)
         self._advance()
-        if self._pulse is not None:
-            self._label = self._pulse.action
-        else:
-            self._label = intended if intended in SOFT else SipPuff.NULL
         return self._p
 
     # -- intents ---------------------------------------------------------------
@@ -266,10 +271,12 @@ class SipPuffOperator:
 
         fast = self._releasing
         target = self._steady_target()
+        self._label = self._behaviour
         if self._pulse is not None:
+            pulse = self._pulse
             pulse_target = self._pulse_target()
             if pulse_target is not None:
-                target, fast = pulse_target, True
+                target, fast, self._label = pulse_target, True, pulse.action
         elif self._spike > 0:
             self._spike -= 1
             self._releasing = self._spike == 0
