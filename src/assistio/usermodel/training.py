@@ -60,7 +60,7 @@ class TrainingConfig:
     lr_patience: int = 3
     #: At most, in the first pass; early stopping may end sooner. With the closed-loop
     #: round this keeps a 7-minute session under 5 minutes of training on one core.
-    epochs: int = 24
+    epochs: int = 36
     batch_size: int = 64
     #: Early stopping: epochs without a better validation loss.
     patience: int = 8
@@ -75,7 +75,7 @@ class TrainingConfig:
     rounds: int = 1
     #: At most, per closed-loop round (early stopping as in the first pass); a round's
     #: epoch costs two of the first pass (the aggregate holds both sets).
-    round_epochs: int = 4
+    round_epochs: int = 5
     #: Share of training windows with a random previous action: the fed-back action can
     #: be wrong, and a model that trusts it blindly locks onto its own mistakes.
     random_previous: float = 0.2
