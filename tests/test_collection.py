@@ -318,7 +318,7 @@ def test_a_simulated_label_starts_when_the_person_reacts() -> None:
     from assistio_sims.operators.collection_user import collect, person
 
     settings = TaskSettings(sets=8, familiarisation_s=0.0, break_s=1.0)
-    recorder, task = collect("moderate", seed=2, settings=settings)
+    recorder, _ = collect("moderate", seed=2, settings=settings)
     data, prompts = recorder.arrays(), recorder.prompts()
     labels, pressure = data["intended"], data["pressure"]
     profile = person("moderate", 2)

@@ -36,7 +36,9 @@ torch = pytest.importorskip("torch")
 from assistio.usermodel.model import IntentGRU, interface_aware_loss  # noqa: E402
 from assistio.usermodel.training import TrainingConfig, train  # noqa: E402
 
-TINY = TrainingConfig(epochs=2, batch_size=64, patience=3, rounds=1, round_epochs=1)
+#: Two epochs: a higher rate than the paper's 1e-4 so that they learn enough to beat the
+#: standard map (the full schedule is exercised by `assistio-sims ia-eval`).
+TINY = TrainingConfig(epochs=2, lr=1e-3, batch_size=64, patience=3, rounds=1, round_epochs=1)
 
 
 @pytest.fixture(scope="module")
