@@ -170,19 +170,27 @@ def test_dead_band_nulls_are_copied_with_the_hard_windows(short: Collection) -> 
     windows = build_windows(short)
     arrays, plain = training_arrays(windows, seed=1), training_arrays(windows, balance=False)
     hard = [np.isin(a.y, dataset.HARD_OUTPUTS).sum() for a in (plain, arrays)]
-    null = [(a.y == dataset.NO_OUTPUT).sum() for a in (plain, arrays)]
-    assert null[0] > 50 and null[1] / null[0] == pytest.approx(hard[1] / hard[0], rel=0.05)
+    null = [int((a.y == dataset.NO_OUTPUT).sum()) for a in (plain, arrays)]
+    last = plain.x[:, -1, 0]
+    dead_band = (plain.y == dataset.NO_OUTPUT) & (dataset.measure(last) == NULL)
+    assert 50 < dead_band.sum() < null[0]  # the rest are breath or spikes read as actions
+    copies = dead_band.sum() * (hard[1] / hard[0] - 1)  # the dead band at the hard rate only
+    assert null[1] - null[0] == pytest.approx(copies, rel=0.05)
     soft = [((a.y >= 0) & ~np.isin(a.y, dataset.HARD_OUTPUTS)).sum() for a in (plain, arrays)]
     assert soft[1] == soft[0]  # the soft actions are not copied
 
 
-def test_null_windows_are_the_dead_band_ones(short: Collection) -> None:
+def test_null_windows_are_those_the_filter_may_replace(short: Collection) -> None:
+    """Every intended null Algorithm 1 could act on: all but a measured null at rest."""
     windows = build_windows(short)
     plain = training_arrays(windows, balance=False)
-    dead = (windows.target == NULL) & (windows.measured == NULL)
-    dead &= np.abs(windows.pressure[:, -1]) > dataset.DEAD_BAND
-    assert dead.sum() > 0 and (plain.y == dataset.NO_OUTPUT).sum() == dead.sum()
-    assert np.all(np.abs(plain.x[plain.y == dataset.NO_OUTPUT, -1, 0]) > dataset.DEAD_BAND)
+    rest = (windows.measured == NULL) & (np.abs(windows.pressure[:, -1]) <= dataset.DEAD_BAND)
+    acted_on = (windows.target == NULL) & ~rest
+    assert (windows.measured[acted_on] != NULL).sum() > 0  # breath at rest read as soft
+    assert acted_on.sum() > 0 and (plain.y == dataset.NO_OUTPUT).sum() == acted_on.sum()
+    nulls = plain.x[plain.y == dataset.NO_OUTPUT, -1, 0]
+    measured = dataset.measure(nulls)
+    assert np.all((measured != NULL) | (np.abs(nulls) > dataset.DEAD_BAND))
     without = training_arrays(windows, balance=False, null_windows=False)
     assert len(without.y) == len(windows.non_null()) and (without.y >= 0).all()
 

@@ -7,9 +7,12 @@ every row as a one-hot 5-vector scaled into the range of ρ: a 10 × 6 input.
 
 Outputs are the four non-null actions (`OUTPUTS`), as in the paper's output of size 4 and
 its Table II: a null prompt has no pressure pattern to learn (the rest between prompts).
-The filter therefore never turns a measured null at rest into an action; only a null in
-the standard map's dead band past soft may be replaced (see `runtime.assist`), so the
-intended-null windows there are trained to be uncertain (`NO_OUTPUT`).
+The filter therefore never turns a measured null at rest into an action; it may replace
+any other measured action, and a null in the standard map's dead band past soft (see
+`runtime.assist`). Where the person intends null and the filter may act (a soft reading
+of breath at rest, the tail of a release, an accidental spike, a pulse's fall through the
+dead band) any output would be wrong, so those windows are trained to be uncertain
+(`NO_OUTPUT`).
 """
 
 from __future__ import annotations
@@ -283,9 +286,10 @@ def training_arrays(
     """The windows the filter may act on, with a previous action, balanced.
 
     Those are the non-null windows (targets in OUTPUTS) and, with `null_windows`, the
-    null ones the standard map gets right in its dead band (a pulse's release), target
-    `NO_OUTPUT`: the filter may replace their measured null, and any replacement would
-    be wrong, so the model must learn to be unsure there though null is not an output.
+    intended-null ones whose measured action the filter may replace (`may_replace`),
+    target `NO_OUTPUT`: any replacement there would be wrong, so the model must learn to
+    be unsure though null is not an output. Without them the model is never shown breath
+    at rest read as soft, and in closed loop it confidently turns it into an action.
 
     Without `previous`, a `measured_previous` share of the windows (seeded) carry the
     standard map's previous action and the rest the intended one. Neither is what the
@@ -302,7 +306,7 @@ def training_arrays(
     rng = np.random.default_rng([seed, 11])
     keep = windows.target != NULL
     if null_windows:
-        keep |= (windows.measured == NULL) & (np.abs(windows.pressure[:, -1]) > DEAD_BAND)
+        keep |= may_replace(windows)
     if previous is None:
         swap = rng.random(int(keep.sum())) < measured_previous
         chosen = np.where(swap, windows.previous_measured[keep], windows.previous[keep])
@@ -315,24 +319,32 @@ def training_arrays(
     pressure, y = windows.pressure, np.where(windows.target == NULL, NO_OUTPUT,
                                              TO_OUTPUT[windows.target])  # fmt: skip
     if balance and len(y):
-        pressure, chosen, y = _upsample_hard(pressure, chosen, y, rng, noise)
+        dead_band = (y == NO_OUTPUT) & (windows.measured == NULL)
+        pressure, chosen, y = _upsample_hard(pressure, chosen, y, dead_band, rng, noise)
     return TrainingArrays(encode(pressure, chosen), y.astype(np.int64))
+
+
+def may_replace(windows: Windows) -> npt.NDArray[np.bool_]:
+    """Windows whose measured action Algorithm 1 may replace: all but a null at rest."""
+    at_rest = (windows.measured == NULL) & (np.abs(windows.pressure[:, -1]) <= DEAD_BAND)
+    return ~at_rest
 
 
 def _upsample_hard(
     pressure: npt.NDArray[np.float32],
     previous: IntArray,
     y: IntArray,
+    dead_band: npt.NDArray[np.bool_],
     rng: np.random.Generator,
     noise: float,
 ) -> tuple[npt.NDArray[np.float32], IntArray, IntArray]:
     """Noisy copies that make each hard action as frequent as the commonest output.
 
-    The dead-band nulls (`NO_OUTPUT`: mostly the release of a pulse, the rest the rise and
-    fall of a spike at rest) are copied with them at the hard actions' mean rate. They
-    come with the hard pulses and share their pressures; copying the hard labels alone
-    would multiply the odds of "hard" there, and the model would replace the release of
-    every pulse by hard, sure of it.
+    The dead-band nulls (`dead_band`: mostly the release of a pulse, the rest the rise
+    and fall of a spike at rest) are copied with them at the hard actions' mean rate.
+    They come with the hard pulses and share their pressures; copying the hard labels
+    alone would multiply the odds of "hard" there, and the model would replace the
+    release of every pulse by hard, sure of it. The other intended nulls are not copied.
     """
     counts = np.bincount(y[y >= 0], minlength=len(OUTPUTS))
     hard = list(HARD_OUTPUTS)
@@ -341,7 +353,7 @@ def _upsample_hard(
     factor = np.ones(len(y))
     for c in hard:
         factor[y == c] = counts.max() / counts[c]
-    factor[y == NO_OUTPUT] = counts.max() / counts[hard].mean()
+    factor[dead_band] = counts.max() / counts[hard].mean()
     extra = factor - 1.0
     copies = np.floor(extra).astype(np.int64) + (rng.random(len(y)) < extra % 1.0)
     picks = np.repeat(np.arange(len(y)), copies)

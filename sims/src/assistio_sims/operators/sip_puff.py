@@ -106,21 +106,21 @@ PROFILES: dict[Severity, SipPuffProfile] = {
         soft_level=0.15, level_spread=0.03, wander_std=0.03, wander_tau_s=0.5,
         lapse_per_s=0.05, lapse_s=0.2, rest_noise=0.0008, tremor=0.03,
         hard_level=0.78, hard_spread=0.06, pulse_slew_per_s=6.0, pulse_hold_s=0.2,
-        wrong_direction_p=0.01, accidental_hard_per_min=0.6, spike_level=0.62, spike_s=0.08,
+        wrong_direction_p=0.002, accidental_hard_per_min=0.6, spike_level=0.62, spike_s=0.08,
     ),
     Severity.MODERATE: SipPuffProfile(
         reaction_s=0.22, lag_s_per_unit=0.35, slew_per_s=2.0, tau_s=0.08,
         soft_level=0.15, level_spread=0.05, wander_std=0.06, wander_tau_s=0.4,
         lapse_per_s=0.12, lapse_s=0.3, rest_noise=0.0012, tremor=0.05,
         hard_level=0.74, hard_spread=0.09, pulse_slew_per_s=4.5, pulse_hold_s=0.25,
-        wrong_direction_p=0.03, accidental_hard_per_min=2.0, spike_level=0.64, spike_s=0.1,
+        wrong_direction_p=0.005, accidental_hard_per_min=2.0, spike_level=0.64, spike_s=0.1,
     ),
     Severity.SEVERE: SipPuffProfile(
         reaction_s=0.30, lag_s_per_unit=0.5, slew_per_s=1.4, tau_s=0.10,
         soft_level=0.15, level_spread=0.07, wander_std=0.09, wander_tau_s=0.35,
         lapse_per_s=0.25, lapse_s=0.4, rest_noise=0.0018, tremor=0.08,
         hard_level=0.70, hard_spread=0.12, pulse_slew_per_s=3.0, pulse_hold_s=0.3,
-        wrong_direction_p=0.06, accidental_hard_per_min=5.0, spike_level=0.66, spike_s=0.12,
+        wrong_direction_p=0.01, accidental_hard_per_min=5.0, spike_level=0.66, spike_s=0.12,
     ),
 }  # fmt: skip
 
