@@ -15,7 +15,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from assistio import devices
+from assistio import clock, devices
 from assistio.errors import ConfigurationError
 from assistio.plugin import PluginConfig
 from assistio.sim import SimContext, Simulator
@@ -288,21 +288,14 @@ class UR5eEmulator(Simulator):
 
     def _run(self) -> None:
         controller, rtde = self.controller, self.rtde
-        period = 1.0 / self.cycle_hz
-        due = time.monotonic()
+        ticker = clock.Ticker(1.0 / self.cycle_hz, max_lag=_MAX_LAG)
         try:
             while not self._stop.is_set():
                 now = time.monotonic()
                 snapshot = controller.tick(now, self.cycles, rtde.take_inputs(now))
                 rtde.publish(snapshot, now)
-                self.cycles += 1
-                due += period
-                delay = due - time.monotonic()
-                if delay > 0.0:
-                    self._stop.wait(delay)
-                elif delay < -_MAX_LAG:
-                    lost = int(-delay / period)
-                    self.cycles += lost
-                    due += lost * period
+                skipped = ticker.skipped
+                ticker.wait(self._stop)
+                self.cycles += 1 + ticker.skipped - skipped  # a lost cycle still counts
         except Exception as exc:  # surfaced by check()
             self._error = exc
