@@ -51,3 +51,31 @@ def pipeline(
     path = tmp_path / "pipeline.toml"
     path.write_text(text)
     return config.load(path)
+
+
+#: A UR5e emulated over loopback RTDE, moved by a scripted operator (real time only).
+UR_PIPELINE = """
+[pipeline]
+rate = 100
+max_command_age = 0.05
+status = false
+
+[sim.ur]
+plugin = "ur5e"
+rtde_port = 0
+dashboard_port = 0
+script_port = 0
+
+[interface]
+plugin = "scripted"
+rate_hz = 100
+steps = [{ t = 0.0, channels = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0] }]
+
+[[filters]]
+plugin = "axes-to-twist"
+linear_scale = 0.1
+
+[arm]
+plugin = "ur5e"
+sim = "ur"
+"""

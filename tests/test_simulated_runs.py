@@ -10,6 +10,7 @@ import pytest
 
 from assistio import config, logs, schemas
 from assistio.runner import EXIT_ERROR, EXIT_OK, Runner
+from pipelines import UR_PIPELINE
 
 ROOT = Path(__file__).resolve().parents[1]
 ADL = ROOT / "sims" / "studies" / "adl-std-map.toml"
@@ -63,30 +64,7 @@ def test_the_adl_pipeline_runs_faster_than_real_time_and_repeats_exactly(
 
 def test_a_real_time_device_is_refused_on_the_simulated_clock(tmp_path: Path) -> None:
     path = tmp_path / "ur.toml"
-    path.write_text(
-        """
-[pipeline]
-clock = "simulated"
-status = false
-
-[sim.ur]
-plugin = "ur5e"
-rtde_port = 0
-dashboard_port = 0
-script_port = 0
-
-[interface]
-plugin = "scripted"
-steps = [{ t = 0.0, channels = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0] }]
-
-[[filters]]
-plugin = "axes-to-twist"
-
-[arm]
-plugin = "ur5e"
-sim = "ur"
-"""
-    )
+    path.write_text(UR_PIPELINE.replace("[pipeline]\n", '[pipeline]\nclock = "simulated"\n'))
     result = Runner(config.load(path), duration=1.0).run()
     assert result.exit_code == EXIT_ERROR
     assert re.search(r"clock: 'simulated' needs simulated devices; .*\[arm\] UR5e", result.reason)

@@ -28,6 +28,7 @@ from assistio_sims.ur import UR5eEmulator, UR5eEmulatorConfig
 from assistio_ur.client import RTDEClient
 from assistio_ur.driver import UR5e, UR5eConfig
 from assistio_ur.faults import EmergencyStop, LocalControl, ProtectiveStop
+from pipelines import UR_PIPELINE
 
 EPHEMERAL = {"rtde_port": 0, "dashboard_port": 0, "script_port": 0}
 
@@ -185,36 +186,9 @@ def test_the_arm_stops_within_100_ms_of_the_driver_process_being_killed(
     assert stop_time <= 0.1
 
 
-PIPELINE = """
-[pipeline]
-rate = 100
-max_command_age = 0.05
-status = false
-
-[sim.ur]
-plugin = "ur5e"
-rtde_port = 0
-dashboard_port = 0
-script_port = 0
-
-[interface]
-plugin = "scripted"
-rate_hz = 100
-steps = [{ t = 0.0, channels = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0] }]
-
-[[filters]]
-plugin = "axes-to-twist"
-linear_scale = 0.1
-
-[arm]
-plugin = "ur5e"
-sim = "ur"
-"""
-
-
 def test_a_protective_stop_ends_the_pipeline_as_a_device_fault(tmp_path: Path) -> None:
     path = tmp_path / "ur5e.toml"
-    path.write_text(PIPELINE)
+    path.write_text(UR_PIPELINE)
     runner = Runner(config.load(path), duration=5.0)
     moving: list[float] = []
 
