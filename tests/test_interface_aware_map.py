@@ -31,6 +31,7 @@ def constant_model(path: Path, logits: list[float], hidden: int = 8) -> Path:
 
 
 SURE_HARD_SIP = [12.0, 0.0, 0.0, 0.0]  # H ≈ 0.001
+SURE_SOFT_SIP = [0.0, 12.0, 0.0, 0.0]
 UNSURE = [0.0, 0.0, 0.0, 0.0]  # H = 1
 
 
@@ -52,8 +53,8 @@ def frame(seq: int, measured: SipPuff, pressure: float = 0.1) -> Frame:
     )
 
 
-def run(stage: InterfaceAwareMap, measured: list[SipPuff]) -> list[Frame]:
-    frames = [frame(k, m) for k, m in enumerate(measured)]
+def run(stage: InterfaceAwareMap, measured: list[SipPuff], pressure: float = 0.1) -> list[Frame]:
+    frames = [frame(k, m, pressure) for k, m in enumerate(measured)]
     for f in frames:
         stage.step(f)
     return frames
@@ -66,18 +67,46 @@ def test_entry_point_and_ports() -> None:
 
 
 def test_replaces_when_confident_after_the_window_fills(tmp_path: Path) -> None:
-    stage = make_filter(constant_model(tmp_path / "sure.safetensors", SURE_HARD_SIP))
-    frames = run(stage, [S.SOFT_SIP] * (WINDOW + 3))
+    """An accidental hard spike during a soft sip stays a soft sip: no mode switch."""
+    stage = make_filter(constant_model(tmp_path / "sure.safetensors", SURE_SOFT_SIP))
+    frames = run(stage, [S.HARD_SIP] * (WINDOW + 3), pressure=0.6)
     for f in frames[: WINDOW - 1]:  # no full window yet: the measured action passes
-        assert f.action.label == S.SOFT_SIP
+        assert f.action.label == S.HARD_SIP
         assert f.annotations["ia"] == {
-            "measured": "soft-sip", "inferred": None, "H": None, "replaced": False
+            "measured": "hard-sip", "inferred": None, "H": None, "replaced": False
         }  # fmt: skip
     for f in frames[WINDOW - 1 :]:
-        assert f.action.label == S.HARD_SIP
+        assert f.action.label == S.SOFT_SIP
         note = f.annotations["ia"]
-        assert note["measured"] == "soft-sip" and note["inferred"] == "hard-sip"
+        assert note["measured"] == "hard-sip" and note["inferred"] == "soft-sip"
         assert note["replaced"] is True and note["H"] < 0.1
+
+
+@pytest.mark.parametrize(
+    ("pressure", "measured", "switched"),
+    [
+        (0.1, S.SOFT_SIP, False),  # the start of a soft sip
+        (-0.2, S.SOFT_PUFF, False),  # a release swinging through zero
+        (-0.4, S.NULL, False),  # past soft, but on the puff side
+        (0.4, S.NULL, True),  # past soft on the sip side: a weak hard sip
+        (0.7, S.HARD_PUFF, True),  # a hard pulse: the model may take its side
+    ],
+)
+def test_a_mode_switch_needs_the_breath_past_soft_on_its_side(
+    tmp_path: Path, pressure: float, measured: SipPuff, switched: bool
+) -> None:
+    stage = make_filter(constant_model(tmp_path / "sure.safetensors", SURE_HARD_SIP))
+    last = run(stage, [measured] * (WINDOW + 1), pressure=pressure)[-1]
+    assert last.annotations["ia"]["inferred"] == "hard-sip" and last.annotations["ia"]["H"] < 0.1
+    assert last.annotations["ia"]["replaced"] is switched
+    assert last.action.label == (S.HARD_SIP if switched else measured)
+
+
+def test_a_mode_switch_anywhere_as_in_the_paper(tmp_path: Path) -> None:
+    model = constant_model(tmp_path / "sure.safetensors", SURE_HARD_SIP)
+    stage = make_filter(model, switch_past_soft=False)
+    last = run(stage, [S.SOFT_PUFF] * (WINDOW + 1), pressure=-0.2)[-1]
+    assert last.action.label == S.HARD_SIP and last.annotations["ia"]["replaced"] is True
 
 
 def test_keeps_the_measured_action_when_uncertain(tmp_path: Path) -> None:
@@ -134,9 +163,9 @@ def test_only_new_samples_enter_the_window(tmp_path: Path) -> None:
 
 
 def test_feeds_back_its_executed_action(tmp_path: Path) -> None:
-    stage = make_filter(constant_model(tmp_path / "sure.safetensors", SURE_HARD_SIP))
-    run(stage, [S.SOFT_SIP] * (WINDOW + 1))
-    assert stage._executed == 0  # hard-sip, the previous action of the next window
+    stage = make_filter(constant_model(tmp_path / "sure.safetensors", SURE_SOFT_SIP))
+    run(stage, [S.HARD_SIP] * (WINDOW + 1), pressure=0.6)
+    assert stage._executed == 1  # soft-sip, the previous action of the next window
 
 
 def test_configuration_errors(tmp_path: Path) -> None:

@@ -368,6 +368,17 @@ def test_assist_replaces_only_confident_non_null() -> None:
     _, model = random_model()
     user = runtime.UserModel(model)
     assert user.keeps_null([0.0, -0.2, 0.3, -0.31, 0.45]).tolist() == [True] * 3 + [False] * 2
+    assert user.switch_side([0.0, -0.2, 0.3, -0.31, 0.45]).tolist() == [0, 0, 0, -1, 1]
+
+
+def test_assist_commands_a_switch_only_past_soft_on_its_side() -> None:
+    hard_sip, soft_sip = [0.999, 0.0005, 0.0003, 0.0002], [0.0005, 0.999, 0.0003, 0.0002]
+    measured = [ACTIONS.index(a) for a in ("soft-sip", "soft-puff", "hard-sip", "hard-puff")]
+    side = [0, -1, 1, 1]
+    d = runtime.assist(np.array([hard_sip, hard_sip, soft_sip, hard_sip]), measured, 0.1,
+                       switch_side=side)  # fmt: skip
+    assert d.replaced.tolist() == [False, False, True, True]
+    assert [ACTIONS[i] for i in d.executed] == ["soft-sip", "soft-puff", "soft-sip", "hard-sip"]
 
 
 def test_runtime_and_filter_do_not_import_torch() -> None:

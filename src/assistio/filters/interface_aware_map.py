@@ -3,8 +3,8 @@
 From the last 10 pressure samples (120 Hz) and the action this filter executed last, the
 user model infers the intended action and its normalised entropy H. When H < ε the
 inferred action is commanded, otherwise the measured one from the upstream
-`threshold-map`; a measured null passes unless it lies in the dead band past soft (see
-`usermodel.runtime.assist`).
+`threshold-map`; a measured null passes unless it lies in the dead band past soft, and
+a mode switch needs the breath past soft on its side (see `usermodel.runtime.assist`).
 Inference is numpy (`usermodel.runtime`): torch is needed only to train.
 """
 
@@ -32,6 +32,9 @@ class InterfaceAwareMapConfig(PluginConfig):
     channel: str | int = "pressure"
     #: Entropy threshold; default: the ε the model was trained for.
     epsilon: Annotated[float, Field(gt=0, le=1)] | None = None
+    #: Command an inferred hard action (a mode switch) only where the breath is past the
+    #: soft band on its side; false: wherever the model is sure, as in the paper.
+    switch_past_soft: bool = True
 
 
 class InterfaceAwareMap(Filter):
@@ -81,7 +84,9 @@ class InterfaceAwareMap(Filter):
             frame.annotate(self.name, measured=ACTIONS[m], inferred=None, H=None, replaced=False)
             return
         assert self._model is not None
-        decision = assist(self._p, m, self.epsilon, self._model.keeps_null(self._pressure))
+        config: InterfaceAwareMapConfig = self.config  # type: ignore[assignment]
+        side = self._model.switch_side(self._pressure) if config.switch_past_soft else None
+        decision = assist(self._p, m, self.epsilon, self._model.keeps_null(self._pressure), side)
         self._executed = int(decision.executed[0])
         if decision.replaced[0]:
             frame.action = InterfaceAction(measured.t, ACTIONS[self._executed])

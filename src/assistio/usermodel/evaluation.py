@@ -177,19 +177,23 @@ def held_out(windows: Windows, *, whole: bool = False) -> Windows:
     return windows if whole else split_by_time(windows, 0.8)[1]
 
 
-def closed_loop(model: UserModel, windows: Windows,
-                epsilon: float | None = None) -> tuple[Decision, Ints]:  # fmt: skip
+def closed_loop(model: UserModel, windows: Windows, epsilon: float | None = None, *,
+                switch_past_soft: bool = True) -> tuple[Decision, Ints]:  # fmt: skip
     """Algorithm 1 run over `windows` in time order, fed its own executed actions.
 
     Returns the decisions and the previous action each window was given: what the filter
     would have fed the model there. Each stretch of consecutive samples (split by breaks
-    or a split's edge) starts from the standard map's previous action.
+    or a split's edge) starts from the standard map's previous action. The rules of the
+    filter apply (`runtime.assist`): a null at rest is kept and, with `switch_past_soft`
+    (the filter's default), a mode switch needs the breath past soft on its side.
     """
     epsilon = model.epsilon if epsilon is None else epsilon
-    keep_null = model.keeps_null(windows.pressure[:, -1])
+    last = windows.pressure[:, -1]
+    keep_null = model.keeps_null(last)
+    side = model.switch_side(last) if switch_past_soft else None
     decisions = [
-        assist(model.predict(windows.pressure, previous), windows.measured, epsilon, keep_null)
-        for previous in range(len(ACTIONS))
+        assist(model.predict(windows.pressure, p), windows.measured, epsilon, keep_null, side)
+        for p in range(len(ACTIONS))
     ]
     restart = np.ones(len(windows), bool)
     restart[1:] = np.diff(windows.end) != 1  # a break or the edge of the split

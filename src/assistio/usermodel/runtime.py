@@ -24,6 +24,7 @@ import numpy.typing as npt
 from assistio.usermodel import modelfile
 from assistio.usermodel.dataset import (
     ACTION_SCALE,
+    ACTIONS,
     FEATURES,
     FROM_OUTPUT,
     NULL,
@@ -33,6 +34,9 @@ from assistio.usermodel.dataset import (
 
 DTYPE = np.float32
 Array = npt.NDArray[np.floating[Any]]
+#: ACTIONS indices of the hard actions, and each action's side: +1 sip, -1 puff, 0 null.
+HARD = np.array([i for i, a in enumerate(ACTIONS) if a.startswith("hard")], np.int64)
+SIDE = np.array([1 if a.endswith("sip") else -1 if a.endswith("puff") else 0 for a in ACTIONS])
 
 
 def normalised_entropy(p: Array) -> Array:
@@ -52,13 +56,20 @@ class Decision:
 
 
 def assist(probabilities: Array, measured: npt.ArrayLike, epsilon: float,
-           keep_null: npt.ArrayLike | None = None) -> Decision:  # fmt: skip
+           keep_null: npt.ArrayLike | None = None,
+           switch_side: npt.ArrayLike | None = None) -> Decision:  # fmt: skip
     """Command the inferred action where H < ε, else the measured one (Algorithm 1).
 
     A measured null is kept where `keep_null` (default: everywhere): the model has no
     null output, so it may correct an action but never create one from rest. A null in
     the standard map's dead band between soft and hard (`UserModel.keeps_null` is False)
     is not rest, the person is pressing past soft, so there the model may decide.
+
+    With `switch_side` (+1 sip, -1 puff, 0 neither: `UserModel.switch_side`) an inferred
+    hard action, a mode switch, is commanded only on the side where the breath is past
+    the soft band. A switch made early on a pulse's rise gains a few samples; one made
+    on the start of a soft command, or on a release swinging through zero, is the
+    unintended mode switch the interface-aware map is there to prevent.
     """
     p = np.atleast_2d(probabilities)
     measured = np.asarray(measured, np.int64).reshape(len(p))
@@ -68,6 +79,9 @@ def assist(probabilities: Array, measured: npt.ArrayLike, epsilon: float,
     inferred = FROM_OUTPUT[np.argmax(p, axis=-1)]
     entropy = normalised_entropy(p)
     replaced = (entropy < epsilon) & ~rest
+    if switch_side is not None:
+        side = np.asarray(switch_side, np.int64).reshape(len(p))
+        replaced &= ~np.isin(inferred, HARD) | (SIDE[inferred] == side)
     return Decision(inferred, entropy, np.where(replaced, inferred, measured), replaced)
 
 
@@ -153,6 +167,11 @@ class UserModel:
     def keeps_null(self, pressure: npt.ArrayLike) -> npt.NDArray[np.bool_]:
         """Where a measured null must pass: |ρ| not beyond the soft band (see `assist`)."""
         return np.abs(np.asarray(pressure, np.float64)) <= self.dead_band
+
+    def switch_side(self, pressure: npt.ArrayLike) -> npt.NDArray[np.int64]:
+        """The side a mode switch may be commanded on: ρ's sign past the soft band, else 0."""
+        pressure = np.asarray(pressure, np.float64)
+        return np.where(np.abs(pressure) > self.dead_band, np.sign(pressure), 0).astype(np.int64)
 
 
 class _Engine:
