@@ -31,7 +31,7 @@ import os
 import statistics
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from enum import StrEnum
@@ -487,20 +487,41 @@ class IaMapAdl(Study):
         return 1 if any(outcome.failed for outcome in outcomes) else 0
 
     def _models(self, out_dir: Path) -> dict[tuple[str, int], Path]:
-        """Every user's model, trained unless cached."""
-        models = {}
+        """Every user's model, trained unless cached, `jobs` users at a time."""
+        models, missing = {}, []
         for severity, seed in self.users():
             session = collection_session(severity, seed, self.options)
             model = model_path(out_dir, severity, seed, self.options, session)
             if model.exists():
                 print(f"  {severity} seed {seed}: model {model} (cached)", flush=True)
             else:
-                started = time.perf_counter()
-                train_user(session, seed, self.options, model)
-                print(f"  {severity} seed {seed}: trained {model} in "
-                      f"{time.perf_counter() - started:.0f} s", flush=True)  # fmt: skip
+                missing.append((severity, seed, model))
             models[severity, seed] = model
+        for (severity, seed, model), seconds in zip(
+            missing, _map(train_missing, missing, self.options, self.options.jobs), strict=True
+        ):
+            print(f"  {severity} seed {seed}: trained {model} in {seconds:.0f} s", flush=True)
         return models
+
+
+def train_missing(user: tuple[str, int, Path], options: IaMapAdlConfig) -> float:
+    """Train one user's model from their session (rebuilt here: workers get plain values)."""
+    severity, seed, path = user
+    started = time.perf_counter()
+    train_user(collection_session(severity, seed, options), seed, options, path)
+    return time.perf_counter() - started
+
+
+def _map(function: Any, items: Sequence[Any], options: Any, workers: int) -> Iterator[Any]:
+    """`function(item, options)` for each item, in order, `workers` processes at a time."""
+    if workers <= 1 or len(items) <= 1:
+        yield from (function(item, options) for item in items)
+        return
+    # Fresh interpreters: the parent has torch (training) and threads; forking those is unsafe.
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = [pool.submit(function, item, options) for item in items]
+        yield from (future.result() for future in futures)
 
 
 # --- running trials --------------------------------------------------------------------
@@ -546,11 +567,12 @@ def run_trials(jobs: Sequence[TrialJob], workers: int, *, quiet: bool) -> list[T
     """Every job, `workers` at a time; printed as each ends, returned in the jobs' order."""
     if workers <= 1 or len(jobs) <= 1:
         return [_report(job, run_job(job, quiet=quiet)) for job in jobs]
-    # Fresh interpreters: the parent has torch (training) and threads; forking those is unsafe.
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [pool.submit(run_job, job) for job in jobs]
-        return [_report(job, future.result()) for job, future in zip(jobs, futures, strict=True)]
+    outcomes = _map(_run_quietly, jobs, None, workers)
+    return [_report(job, outcome) for job, outcome in zip(jobs, outcomes, strict=True)]
+
+
+def _run_quietly(job: TrialJob, _: None) -> TrialOutcome:
+    return run_job(job)
 
 
 def _report(job: TrialJob, outcome: TrialOutcome) -> TrialOutcome:
