@@ -96,7 +96,7 @@ class SipPuffProfile:
 #: Wrong-way pulses are rare: in the paper's held-out data (8 participants, about 80 hard
 #: pulses) no hard action was confidently taken for the other one (Table II), while a
 #: pulse blown the wrong way is, in any window, the other hard action. A rate of a few
-#: percent would have shown there; the profiles stay at or below 1 % (0 expected in 80).
+#: percent would have shown there; the profiles stay at or below 1 % (under one in 80).
 PROFILES: dict[Severity, SipPuffProfile] = {
     Severity.ABLE_BODIED: SipPuffProfile(
         reaction_s=0.10, lag_s_per_unit=0.1, slew_per_s=4.0, tau_s=0.04,
