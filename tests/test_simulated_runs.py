@@ -9,7 +9,9 @@ from pathlib import Path
 import pytest
 
 from assistio import config, logs, schemas
-from assistio.runner import EXIT_ERROR, EXIT_OK, Runner
+from assistio.errors import ConfigurationError
+from assistio.pipeline import check_chain
+from assistio.runner import EXIT_OK, Runner
 from pipelines import UR_PIPELINE
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,10 +67,23 @@ def test_the_adl_pipeline_runs_faster_than_real_time_and_repeats_exactly(
 def test_a_real_time_device_is_refused_on_the_simulated_clock(tmp_path: Path) -> None:
     path = tmp_path / "ur.toml"
     path.write_text(UR_PIPELINE.replace("[pipeline]\n", '[pipeline]\nclock = "simulated"\n'))
-    result = Runner(config.load(path), duration=1.0).run()
-    assert result.exit_code == EXIT_ERROR
-    assert re.search(r"clock: 'simulated' needs simulated devices; .*\[arm\] UR5e", result.reason)
-    assert "[sim.ur] UR5eEmulator" in result.reason and "scripted" not in result.reason.lower()
+    with pytest.raises(ConfigurationError) as refused:  # before anything starts
+        Runner(config.load(path), duration=1.0).run()
+    reason = str(refused.value)
+    assert re.search(r"clock: 'simulated' needs simulated devices; .*\[arm\] UR5e", reason)
+    assert "[sim.ur] UR5eEmulator" in reason and "scripted" not in reason.lower()
+
+
+def test_assistio_check_refuses_a_real_time_device_on_the_simulated_clock(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "ur.toml"
+    path.write_text(UR_PIPELINE.replace("[pipeline]\n", '[pipeline]\nclock = "simulated"\n'))
+    with pytest.raises(ConfigurationError, match=r"these run in real time: \[arm\] UR5e, "
+                                                 r"\[sim.ur\] UR5eEmulator$"):  # fmt: skip
+        check_chain(config.load(path))
+    path.write_text(UR_PIPELINE)
+    check_chain(config.load(path))  # on the real clock it is fine
 
 
 def test_an_unknown_clock_is_a_configuration_error(tmp_path: Path) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from assistio.arm import Arm
@@ -10,6 +11,7 @@ from assistio.errors import ConfigurationError
 from assistio.filter import Filter
 from assistio.frame import COMMAND_SIGNALS
 from assistio.interface import Interface
+from assistio.plugin import Plugin
 from assistio.sim import SimContext, Simulator
 
 
@@ -58,8 +60,29 @@ def make_sims(config: PipelineConfig, context: SimContext) -> list[Simulator]:
     return sims
 
 
+def require_simulated_clock(
+    config: PipelineConfig,
+    interface: Interface,
+    arm: Arm,
+    sims: Sequence[Simulator],
+    filters: Sequence[Filter],
+) -> None:
+    """Refuse a simulated-clock pipeline with a part that keeps real time, naming each."""
+    parts: list[tuple[str, Plugin]] = [("[interface]", interface), ("[arm]", arm)]
+    parts += [(f"[sim.{sim.name}]", sim) for sim in sims]
+    parts += [(f"[[filters]] {flt.name}", flt) for flt in filters]
+    real = [f"{where} {type(part).__name__}" for where, part in parts
+            if not part.runs_on_simulated_clock()]  # fmt: skip
+    if real:
+        raise ConfigurationError(
+            f"{config.path}: [pipeline] clock: 'simulated' needs simulated devices; "
+            f"these run in real time: {', '.join(real)}"
+        )
+
+
 def check_chain(config: PipelineConfig) -> ChainReport:
-    """Every filter input is produced upstream, and the arm accepts what comes out.
+    """Every filter input is produced upstream, the arm accepts what comes out, and on
+    the simulated clock every part can run on it.
 
     Only constructors run here: no device opens and no simulator starts.
     """
@@ -78,9 +101,14 @@ def check_chain(config: PipelineConfig) -> ChainReport:
         produced.update(writes)
         stages.append((stage.name, tuple(reads), tuple(writes)))
     try:
-        caps = make_arm(config, None).capabilities
+        arm = make_arm(config, None)
     except ConfigurationError as exc:
         raise ConfigurationError(f"{_where(config, config.arm)}: {exc}") from None
+    caps = arm.capabilities
+    if config.pipeline.clock == "simulated":
+        sims = make_sims(config, SimContext(config.base_dir))
+        require_simulated_clock(config, make_interface(config, None), arm, sims,
+                                make_filters(config))  # fmt: skip
     commands = tuple(s for s in COMMAND_SIGNALS if s in produced)
     accepted = [s for s in commands if caps.accepts(s)]
     modes = ", ".join(sorted(caps.modes))

@@ -22,14 +22,21 @@ from typing import Any
 from assistio import __version__, clock, schemas
 from assistio.arm import Arm
 from assistio.config import PipelineConfig
-from assistio.errors import AssistioError, ConfigurationError
+from assistio.errors import AssistioError
 from assistio.faults import FaultMonitor
 from assistio.filter import Filter, StageContext
 from assistio.frame import Frame
 from assistio.interface import Interface
 from assistio.lifecycle import State
 from assistio.messages import ArmCommand
-from assistio.pipeline import check_chain, make_arm, make_filters, make_interface, make_sims
+from assistio.pipeline import (
+    check_chain,
+    make_arm,
+    make_filters,
+    make_interface,
+    make_sims,
+    require_simulated_clock,
+)
 from assistio.recording import Recorder
 from assistio.safety import SafetyEvent, SafetyStage
 from assistio.sim import SimContext, Simulator
@@ -153,7 +160,7 @@ class Runner:
         self.arm = make_arm(config, self.sim_context)
         self.filters = make_filters(config)
         if config.pipeline.clock == "simulated":
-            self._require_simulated_clock()
+            require_simulated_clock(config, self.interface, self.arm, self.sims, self.filters)
         self.interface.configure()
         self.arm.configure()
         self.safety = SafetyStage(
@@ -181,18 +188,6 @@ class Runner:
         self.arm.activate()
         self.safety.reset()
         self._event("lifecycle", "arm active", self.arm.name)
-
-    def _require_simulated_clock(self) -> None:
-        parts: list[tuple[str, Any]] = [("[interface]", self.interface), ("[arm]", self.arm)]
-        parts += [(f"[sim.{sim.name}]", sim) for sim in self.sims]
-        parts += [(f"[[filters]] {flt.name}", flt) for flt in self.filters]
-        real = [f"{where} {type(part).__name__}" for where, part in parts
-                if not part.runs_on_simulated_clock()]  # fmt: skip
-        if real:
-            raise ConfigurationError(
-                f"{self.config.path}: [pipeline] clock: 'simulated' needs simulated devices; "
-                f"these run in real time: {', '.join(real)}"
-            )
 
     def _shutdown(self, reason: str) -> list[str]:
         """Deactivate the arm first, then close everything; collect, never raise."""
