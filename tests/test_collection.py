@@ -278,7 +278,9 @@ def test_a_simulated_collection_writes_a_valid_7_minute_file(tmp_path: Path) -> 
     assert np.allclose(np.diff(t), DT)
     assert data["pressure"].dtype == np.float32 and data["intended"].dtype == np.int8
     collection = (phase != Phase.FAMILIARISATION).sum() * DT
-    assert 360 < collection < 540  # about 7 minutes with breaks, as in the paper (431 s)
+    # Without a rest between prompts the task is shorter than the paper's 431 s: ~5.7 min
+    # of collection after 1 min of familiarisation.
+    assert 300 < collection < 540
     assert set(np.unique(phase)) == {0, 1, 2}
     assert len(np.unique(prompt[(phase == 1) & (prompt >= 0)])) == 96
     labels = np.bincount(data["intended"][phase == 1], minlength=5)
@@ -317,7 +319,7 @@ def test_a_simulated_label_starts_when_the_person_reacts() -> None:
     """The prompt comes first; the label changes when the pressure starts to follow it."""
     from assistio_sims.operators.collection_user import collect, person
 
-    settings = TaskSettings(sets=8, familiarisation_s=0.0, break_s=1.0)
+    settings = TaskSettings(sets=8, familiarisation_s=0.0, break_s=1.0, gap_s=0.75)  # from rest
     recorder, _ = collect("moderate", seed=2, settings=settings)
     data, prompts = recorder.arrays(), recorder.prompts()
     labels, pressure = data["intended"], data["pressure"]
@@ -335,6 +337,29 @@ def test_a_simulated_label_starts_when_the_person_reacts() -> None:
         delays.append((onset - shown[0]) * DT)
     assert len(delays) > 12
     assert profile.reaction_s <= min(delays) and max(delays) < profile.reaction_s + 0.6
+
+
+def test_a_simulated_person_runs_straight_on_into_the_next_prompt() -> None:
+    """Without a rest between prompts, the previous action lasts until the person reacts."""
+    from assistio_sims.operators.collection_user import collect, person
+
+    settings = TaskSettings(sets=8, familiarisation_s=0.0, break_s=1.0)
+    recorder, _ = collect("moderate", seed=2, settings=settings)
+    data, prompts = recorder.arrays(), recorder.prompts()
+    labels = data["intended"]
+    reaction = person("moderate", 2).reaction_s
+    straight_on = 0
+    for p in prompts:
+        shown = np.flatnonzero(data["prompt"] == p["index"])
+        before = labels[shown[0] - 1]
+        action = ACTIONS.index(SipPuff(p["action"]))
+        if before in (action, ACTIONS.index(S.NULL)):
+            continue
+        straight_on += 1
+        assert labels[shown[0]] == before  # still doing the previous action
+        onset = shown[0] + np.argmax(labels[shown[0] :] != before)
+        assert (onset - shown[0]) * DT >= reaction
+    assert straight_on > 5
 
 
 # CLI --------------------------------------------------------------------------------------------

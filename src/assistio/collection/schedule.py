@@ -28,7 +28,8 @@ PromptSet = tuple[SipPuff, SipPuff, SipPuff]
 
 @dataclass(frozen=True)
 class TaskSettings:
-    """Timing of the task; the defaults give about 7 minutes, as in the paper (431 s)."""
+    """Timing of the task. The defaults give about 7 minutes with familiarisation (the
+    paper: 431 s); without rests between prompts the collection itself is ~5.7 min."""
 
     sets: int = 32
     #: A break after every this many sets (not after the last one).
