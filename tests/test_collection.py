@@ -391,6 +391,8 @@ def test_collect_with_the_emulated_breeze_interrupted(
     emulator.start()
     out = tmp_path / "c.npz"
     timer = threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT))
+    # A shell's background job inherits SIGINT ignored; Ctrl-C must still reach the task.
+    handler = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         timer.start()
         argv = ["collect", "--set", "transport=inprocess", "--set", f"path={path}",
@@ -398,6 +400,7 @@ def test_collect_with_the_emulated_breeze_interrupted(
         code = cli.main([*argv, "--keep-partial"] if keep else argv)
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, handler)
         emulator.stop()
     assert code == 130
     assert out.exists() == keep
