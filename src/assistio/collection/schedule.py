@@ -43,7 +43,7 @@ class TaskSettings:
     prompt_timeout_s: float = 8.0
     #: "Get ready" countdown with the set already on screen.
     set_countdown_s: float = 3.0
-    #: Rest after each completed prompt. None by default: the paper's dot moves straight on
+    #: Rest after each completed prompt. No rest by default: the paper's dot moves straight on
     #: to the next prompt of the set, and the transitions between consecutive commands
     #: (lag, a release running into the next action) are what the model must learn; a rest
     #: between them hides the very transitions the filter meets in use.

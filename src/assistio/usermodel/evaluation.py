@@ -22,19 +22,10 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from assistio.usermodel.dataset import (
-    ACTIONS,
-    HARD_OUTPUTS,
-    OUTPUTS,
-    TO_OUTPUT,
-    Windows,
-    split_by_time,
-)
-from assistio.usermodel.runtime import Decision, UserModel, assist
+from assistio.usermodel.dataset import ACTIONS, OUTPUTS, TO_OUTPUT, Windows, split_by_time
+from assistio.usermodel.runtime import HARD, SIDE, Decision, UserModel, assist
 
 Ints = npt.NDArray[np.int64]
-#: The side of each output's pressure: sip positive, puff negative.
-_SIDE = np.array([1 if a.endswith("sip") else -1 for a in OUTPUTS])
 CATEGORIES = ("correct-confident", "correct-uncertain", "wrong-confident", "wrong-uncertain")
 
 
@@ -121,9 +112,8 @@ def wrong_way(windows: Windows) -> npt.NDArray[np.bool_]:
     get it right and a sure one is wrong-confident. A diagnostic of Table II, never a
     filter on what is scored.
     """
-    target = TO_OUTPUT[windows.target.astype(np.int64)]
-    hard = np.isin(target, HARD_OUTPUTS)
-    return hard & (np.sign(windows.pressure.sum(axis=1)) == -_SIDE[target])
+    target = windows.target.astype(np.int64)
+    return np.isin(target, HARD) & (np.sign(windows.pressure.sum(axis=1)) == -SIDE[target])
 
 
 @dataclass(frozen=True)
