@@ -278,9 +278,9 @@ def test_a_simulated_collection_writes_a_valid_7_minute_file(tmp_path: Path) -> 
     assert np.allclose(np.diff(t), DT)
     assert data["pressure"].dtype == np.float32 and data["intended"].dtype == np.int8
     collection = (phase != Phase.FAMILIARISATION).sum() * DT
-    # Without a rest between prompts the task is shorter than the paper's 431 s: ~5.7 min
-    # of collection after 1 min of familiarisation.
-    assert 300 < collection < 540
+    # The paper's 431 s on average; a mild user is a little quicker (~400 s), after 1 min of
+    # familiarisation.
+    assert 370 < collection < 480
     assert set(np.unique(phase)) == {0, 1, 2}
     assert len(np.unique(prompt[(phase == 1) & (prompt >= 0)])) == 96
     labels = np.bincount(data["intended"][phase == 1], minlength=5)

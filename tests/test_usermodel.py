@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from usermodel_data import simulated_collection
 
@@ -165,19 +166,28 @@ def test_upsampling_balances_with_noise(short: Collection) -> None:
     np.testing.assert_array_equal(again.x, arrays.x)  # seeded
 
 
-def test_dead_band_nulls_are_copied_with_the_hard_windows(short: Collection) -> None:
-    """A pulse's release keeps its odds against the pulse: both are copied at one rate."""
+def test_windows_past_soft_are_copied_with_the_hard_windows(short: Collection) -> None:
+    """A pulse's release, or a spike, keeps its odds against a pulse: copied at one rate."""
     windows = build_windows(short)
     arrays, plain = training_arrays(windows, seed=1), training_arrays(windows, balance=False)
-    hard = [np.isin(a.y, dataset.HARD_OUTPUTS).sum() for a in (plain, arrays)]
-    null = [int((a.y == dataset.NO_OUTPUT).sum()) for a in (plain, arrays)]
-    last = plain.x[:, -1, 0]
-    dead_band = (plain.y == dataset.NO_OUTPUT) & (dataset.measure(last) == NULL)
-    assert 50 < dead_band.sum() < null[0]  # the rest are breath or spikes read as actions
-    copies = dead_band.sum() * (hard[1] / hard[0] - 1)  # the dead band at the hard rate only
-    assert null[1] - null[0] == pytest.approx(copies, rel=0.05)
-    soft = [((a.y >= 0) & ~np.isin(a.y, dataset.HARD_OUTPUTS)).sum() for a in (plain, arrays)]
-    assert soft[1] == soft[0]  # the soft actions are not copied
+    counts = np.bincount(plain.y[plain.y >= 0], minlength=len(OUTPUTS))
+    rate = counts.max() / counts[list(dataset.HARD_OUTPUTS)].mean()
+
+    def other(a: dataset.TrainingArrays) -> npt.NDArray[np.bool_]:
+        return ~np.isin(a.y, dataset.HARD_OUTPUTS)
+
+    def past_soft(a: dataset.TrainingArrays) -> npt.NDArray[np.bool_]:
+        return np.abs(a.x[:, :, 0]).max(axis=1) > dataset.DEAD_BAND
+
+    before = (other(plain) & past_soft(plain)).sum()
+    assert 50 < before < other(plain).sum()  # releases, spikes, soft overshoot
+    assert (plain.y[past_soft(plain) & other(plain)] == dataset.NO_OUTPUT).any()
+    assert (plain.y[past_soft(plain) & other(plain)] >= 0).any()  # spikes during soft
+    copies = len(arrays.y) - len(plain.y) - (np.isin(arrays.y, dataset.HARD_OUTPUTS).sum()
+                                             - np.isin(plain.y, dataset.HARD_OUTPUTS).sum())
+    assert copies == pytest.approx(before * (rate - 1), rel=0.05)
+    within = [(other(a) & ~past_soft(a)).sum() for a in (plain, arrays)]
+    assert within[1] == pytest.approx(within[0], rel=0.03)  # soft holds not copied (noise aside)
 
 
 def test_null_windows_are_those_the_filter_may_replace(short: Collection) -> None:

@@ -28,8 +28,9 @@ PromptSet = tuple[SipPuff, SipPuff, SipPuff]
 
 @dataclass(frozen=True)
 class TaskSettings:
-    """Timing of the task. The defaults give about 7 minutes with familiarisation (the
-    paper: 431 s); without rests between prompts the collection itself is ~5.7 min."""
+    """Timing of the task: 32 sets with three breaks take the paper's 431 s (~7 min) on
+    average, after a minute of familiarisation. How long depends on the person: for the
+    simulated users 400 s mild, 420 s moderate, 470 s severe (lapses delay the holds)."""
 
     sets: int = 32
     #: A break after every this many sets (not after the last one).
@@ -41,8 +42,9 @@ class TaskSettings:
     null_hold_s: float = 2.0
     #: Each prompt's countdown: when it runs out the prompt is skipped as missed.
     prompt_timeout_s: float = 8.0
-    #: "Get ready" countdown with the set already on screen.
-    set_countdown_s: float = 3.0
+    #: "Get ready" countdown with the set already on screen. Ours: it sets the length of
+    #: the task, which the paper gives (431 s with breaks) but not how it is made up.
+    set_countdown_s: float = 4.5
     #: Rest after each completed prompt. No rest by default: the paper's dot moves straight on
     #: to the next prompt of the set, and the transitions between consecutive commands
     #: (lag, a release running into the next action) are what the model must learn; a rest

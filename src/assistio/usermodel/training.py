@@ -1,10 +1,11 @@
 """Train a user model from a collection (paper Table I); needs torch (`assistio[train]`).
 
-At run time the filter feeds the model its own previously executed action, so after a
-first pass on the intended and measured previous actions, closed-loop rounds (DAgger)
-run Algorithm 1 over the training windows and train on with the previous action it
-actually executed, mistakes included: a model that only ever saw a correct previous
-action copies it and locks onto its own errors.
+At run time the filter feeds the model its own previously executed action, which can be
+wrong: a model that only ever saw a correct previous action copies it and locks onto its
+own errors. So training feeds intended, measured and random previous actions, and judges
+every epoch by Algorithm 1 run in closed loop over the validation windows (the weights
+kept are the best of those). Optional closed-loop rounds (DAgger) train on with the
+previous actions the model itself executed.
 
 Seeded and deterministic: the seed drives the split-independent parts (previous-action
 swaps, upsampling noise, weight init, batch order, dropout), torch runs deterministic
@@ -14,10 +15,11 @@ algorithms on a fixed number of threads, so one seed on one machine gives one mo
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -55,14 +57,17 @@ class TrainingConfig:
     #: Ours, as is `patience`: at lr 1e-4 the validation loss still falls by ~0.003 an
     #: epoch late in training but jumps by 0.01-0.03 from epoch to epoch, so a short
     #: patience (2 and 5 before) cut the rate and stopped noisy (severe) users at 10-12
-    #: epochs while they were still improving. Now the rate is cut after 4 epochs without
-    #: a better validation loss and training stops after 8: one cut, then 4 more epochs.
+    #: epochs while they were still improving. The rate is cut after 4 epochs without a
+    #: better validation loss.
     lr_patience: int = 3
-    #: At most, in the first pass; early stopping may end sooner. With the closed-loop
-    #: round this keeps a 7-minute session under 5 minutes of training on one core.
-    epochs: int = 36
-    batch_size: int = 64
-    #: Early stopping: epochs without a better validation loss.
+    #: At most, in the first pass; early stopping may end sooner. The validation score
+    #: gains under 0.01 after epoch ~28 (moderate and severe users), and this keeps a
+    #: 7-minute session under 5 minutes of training on one core.
+    epochs: int = 28
+    #: Ours (Table I has none): this small GRU costs per step, not per window, so 128
+    #: trains ~25 % faster an epoch than 64 and scored the same on the users tried.
+    batch_size: int = 128
+    #: Early stopping: epochs without a better validation score (`validation_score`).
     patience: int = 8
     #: Share of the collection held out for testing (the paper's 20 %), then the share of
     #: the rest used for validation; both split by time.
@@ -71,15 +76,18 @@ class TrainingConfig:
     measured_previous: float = 0.5
     #: Closed-loop rounds after the first pass (DAgger): run Algorithm 1 with the model
     #: over the training windows, add them with the previous action it executed, and train
-    #: on, because at run time the model is fed its own output, mistakes included.
-    rounds: int = 1
+    #: on, because at run time the model is fed its own output, mistakes included. None by
+    #: default: since the kept weights go by the closed-loop validation score, a round
+    #: never beat the first pass (four users tried) and cost a quarter of the time;
+    #: `random_previous` is what teaches the model that the fed-back action can be wrong.
+    rounds: int = 0
     #: At most, per closed-loop round (early stopping as in the first pass); a round's
     #: epoch costs two of the first pass (the aggregate holds both sets).
     round_epochs: int = 5
     #: Share of training windows with a random previous action: the fed-back action can
     #: be wrong, and a model that trusts it blindly locks onto its own mistakes.
     random_previous: float = 0.2
-    #: Train the intended-null windows of the dead band to be uncertain (NO_OUTPUT).
+    #: Train the intended-null windows the filter may act on to be uncertain (NO_OUTPUT).
     null_windows: bool = True
     noise: float = 0.01
     seed: int = 0
@@ -94,6 +102,8 @@ class Progress:
     epochs: int
     train_loss: float
     validation_loss: float
+    #: `validation_score` of the epoch: what early stopping and the kept weights go by.
+    validation_score: float
     best: bool
     #: 0 for the first pass, then the closed-loop round.
     round: int = 0
@@ -176,8 +186,8 @@ def _fit(
 
     Each round adds the training windows with the previous action the current model
     executed (the DAgger aggregate: earlier rounds stay, so the model does not forget
-    the states its earlier self got into) and validates in closed loop too, so early
-    stopping judges the model as the filter will use it.
+    the states its earlier self got into), and its validation loss is taken with the
+    executed previous actions too; early stopping always judges the closed-loop run.
     """
     pool = [training_arrays(
         fit, seed=config.seed, measured_previous=config.measured_previous, noise=config.noise,
@@ -190,7 +200,7 @@ def _fit(
     net = IntentGRU(config.hidden, config.layers, config.dropout)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     order = torch.Generator().manual_seed(config.seed)
-    epochs = 0
+    epochs, best = 0, _Best()
     for round_ in range(config.rounds + 1):
         if round_:
             model = _runtime(net, config)
@@ -204,7 +214,8 @@ def _fit(
                 null_windows=config.null_windows,
             ))  # fmt: skip
         train_set = _tensors(_concatenate(pool))
-        epochs += _pass(net, optimiser, train_set, val_set, config, order, round_, progress)
+        epochs += _pass(net, optimiser, train_set, (validation, val_set), config, order, round_,
+                        best, progress)  # fmt: skip
     return net.eval(), epochs
 
 
@@ -212,33 +223,60 @@ def _pass(
     net: IntentGRU,
     optimiser: torch.optim.Optimizer,
     train_set: tuple[torch.Tensor, torch.Tensor],
-    val_set: tuple[torch.Tensor, torch.Tensor],
+    validation: tuple[Windows, tuple[torch.Tensor, torch.Tensor]],
     config: TrainingConfig,
     order: torch.Generator,
     round_: int,
+    best: _Best,
     progress: Callable[[Progress], None] | None,
 ) -> int:
-    """Epochs with early stopping; leaves `net` at its best validation epoch."""
+    """Epochs with early stopping; leaves `net` at the best-scoring weights of every pass so
+    far (`best`), so a closed-loop round that does not beat the weights before it leaves them.
+
+    The rate follows the validation loss (smooth, so a plateau means one); which epoch is
+    kept, and when to stop, follow `validation_score`, the model as the filter runs it.
+    The loss alone can prefer a model that is unsure everywhere: with many `NO_OUTPUT`
+    windows its penalty term is lowest there, and a noisy user's training once stopped
+    at such a model (correct-confident 15 %) while its loss was at its best.
+    """
+    windows, val_set = validation
     limit = config.round_epochs if round_ else config.epochs
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimiser, factor=config.lr_factor, patience=config.lr_patience
     )
-    best, best_state, stale, epoch = float("inf"), copy.deepcopy(net.state_dict()), 0, 0
+    stale, epoch = 0, 0
     for epoch in range(1, limit + 1):
         train_loss = _epoch(net, optimiser, train_set, config, order)
         val_loss = _validation_loss(net, val_set, config)
         scheduler.step(val_loss)
-        improved = val_loss < best
+        val_score = validation_score(score(_runtime(net, config), windows), config)
+        improved = val_score > best.score
         if improved:
-            best, best_state, stale = val_loss, copy.deepcopy(net.state_dict()), 0
+            best.score, best.state, stale = val_score, copy.deepcopy(net.state_dict()), 0
         else:
             stale += 1
         if progress is not None:
-            progress(Progress(epoch, limit, train_loss, val_loss, improved, round_, config.rounds))
+            progress(Progress(epoch, limit, train_loss, val_loss, val_score, improved,
+                              round_, config.rounds))  # fmt: skip
         if stale >= config.patience:
             break
-    net.load_state_dict(best_state)
+    if best.state:
+        net.load_state_dict(best.state)
     return epoch
+
+
+@dataclass
+class _Best:
+    """The best validation score seen in training and the weights that had it."""
+
+    score: float = -math.inf
+    state: dict[str, torch.Tensor] = field(default_factory=dict)
+
+
+def validation_score(scores: Scores, config: TrainingConfig) -> float:
+    """α·A_w − β·P of the closed-loop run: the paper's tuning objective A_w with the
+    penalty of eq. 2, counted (not the loss's soft versions) as the filter would act."""
+    return config.alpha * scores.correct_confident - config.beta * scores.wrong_confident
 
 
 def _runtime(net: IntentGRU, config: TrainingConfig) -> UserModel:
