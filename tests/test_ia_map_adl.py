@@ -19,6 +19,7 @@ import pytest
 
 from assistio import config, study
 from assistio.errors import ConfigurationError
+from assistio_sims.studies import ia_map_adl
 from assistio_sims.studies.ia_map_adl import (
     Condition,
     IaMapAdl,
@@ -123,7 +124,7 @@ def test_the_shipped_studies_check_and_have_enough_users() -> None:
 
 
 def test_the_cached_model_depends_on_the_training_settings_and_the_session(
-    tmp_path: Path,
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     short = IaMapAdlConfig(collection_sets=2, familiarisation_s=0.0)
     session = collection_session("mild", 0, short)
@@ -135,6 +136,11 @@ def test_the_cached_model_depends_on_the_training_settings_and_the_session(
     assert a != model_path(tmp_path, "mild", 0, short, relabelled)
     other = collection_session("mild", 1, short)
     assert a.name[-20:] != model_path(tmp_path, "mild", 0, short, other).name[-20:]
+    # A new default of the model's training (not a study override) trains a new model too.
+    defaults = ia_map_adl.TrainingConfig
+    monkeypatch.setattr(ia_map_adl, "TrainingConfig", lambda: dataclasses.replace(
+        defaults(), batch_size=defaults().batch_size * 2))  # fmt: skip
+    assert a != model_path(tmp_path, "mild", 0, short, session)
 
 
 def _trial(condition: Condition, seed: int, outcome: str, time_s: float, collisions: int,

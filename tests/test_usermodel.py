@@ -35,7 +35,12 @@ from assistio.usermodel.modelfile import ModelFile, ModelFileError
 
 torch = pytest.importorskip("torch")
 from assistio.usermodel.model import IntentGRU, interface_aware_loss  # noqa: E402
-from assistio.usermodel.training import TrainingConfig, train  # noqa: E402
+from assistio.usermodel.training import (  # noqa: E402
+    Progress,
+    TrainingConfig,
+    train,
+    validation_score,
+)
 
 #: Two epochs: a higher rate than the paper's 1e-4 so that they learn enough to beat the
 #: standard map (the full schedule is exercised by `assistio-sims ia-eval`).
@@ -48,8 +53,15 @@ def short() -> Collection:
 
 
 @pytest.fixture(scope="module")
-def trained(short: Collection) -> tuple[object, object]:
-    return train(short, TINY), train(short, TINY)
+def progress(short: Collection) -> tuple[object, list[Progress]]:
+    """One TINY training and the progress it reported."""
+    seen: list[Progress] = []
+    return train(short, TINY, seen.append), seen
+
+
+@pytest.fixture(scope="module")
+def trained(short: Collection, progress: tuple[object, list[Progress]]) -> tuple[object, object]:
+    return progress[0], train(short, TINY)
 
 
 def random_model(seed: int = 0, hidden: int = 60, layers: int = 3) -> tuple[IntentGRU, ModelFile]:
@@ -267,6 +279,22 @@ def test_trained_model_in_closed_loop(trained: tuple[object, object]) -> None:
     assert meta["training"]["config"]["hidden"] == 60
     assert meta["training"]["config"]["rounds"] == 1
     assert result.epochs == 3  # type: ignore[attr-defined]
+
+
+def test_training_keeps_the_best_closed_loop_score(
+    progress: tuple[object, list[Progress]],
+) -> None:
+    """Early stopping and the kept weights go by α·A_w − β·P in closed loop, over passes."""
+    result, seen = progress
+    validation = result.validation  # type: ignore[attr-defined]
+    scores = [p.validation_score for p in seen]
+    assert [p.round for p in seen] == [0, 0, 1]
+    assert validation_score(validation, TINY) == pytest.approx(max(scores))
+    best_so_far = np.maximum.accumulate(scores)
+    assert [p.best for p in seen] == [True, *(np.diff(best_so_far) > 0)]
+    assert validation_score(validation, TINY) == pytest.approx(
+        TINY.alpha * validation.correct_confident - TINY.beta * validation.wrong_confident
+    )
 
 
 # -- model files -----------------------------------------------------------------

@@ -50,6 +50,7 @@ from assistio.status import StatusLine
 from assistio.study import Study
 from assistio.usermodel import modelfile
 from assistio.usermodel.dataset import Collection
+from assistio.usermodel.hyperparameters import TrainingConfig
 from assistio_sims import adl_run
 from assistio_sims.operators.sip_puff import Severity
 from assistio_sims.world import WorldSim
@@ -217,6 +218,13 @@ def _training_overrides(options: IaMapAdlConfig) -> dict[str, int]:
     return {k: getattr(options, k) for k in keys if getattr(options, k) is not None}
 
 
+def training_config(seed: int, options: IaMapAdlConfig) -> TrainingConfig:
+    """The user's training settings: the defaults (all data trains, none is held out)
+    with the study's overrides."""
+    return dataclasses.replace(TrainingConfig(), holdout=0.0, seed=seed,
+                               **_training_overrides(options))  # fmt: skip
+
+
 def collection_session(severity: str, seed: int, options: IaMapAdlConfig) -> Collection:
     """The user's simulated collection session (session 0): what their model learns from."""
     from assistio.collection import TaskSettings
@@ -230,10 +238,12 @@ def collection_session(severity: str, seed: int, options: IaMapAdlConfig) -> Col
 def model_path(
     out_dir: Path, severity: str, seed: int, options: IaMapAdlConfig, session: Collection
 ) -> Path:
-    """The cached model of one user. Its name carries a digest of the training settings
-    and of the session itself, so a change to the simulated person (their signal or
-    their labels) trains a new model instead of reusing a stale one."""
-    settings = {"format": modelfile.VERSION, **_training_overrides(options)}
+    """The cached model of one user. Its name carries a digest of the whole training
+    configuration (defaults included, so a new default retrains) and of the session
+    itself, so a change to the simulated person (their signal or their labels) trains a
+    new model instead of reusing a stale one."""
+    settings = {"format": modelfile.VERSION,
+                "training": dataclasses.asdict(training_config(seed, options))}  # fmt: skip
     digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
     for array in (session.t, session.pressure, session.intended, session.prompt, session.phase):
         digest.update(np.ascontiguousarray(array).tobytes())
@@ -242,11 +252,9 @@ def model_path(
 
 def train_user(session: Collection, seed: int, options: IaMapAdlConfig, path: Path) -> Path:
     """Train the user's model on their collection session and save it at `path`."""
-    from assistio.usermodel.training import TrainingConfig, train
+    from assistio.usermodel.training import train
 
-    training = dataclasses.replace(TrainingConfig(), holdout=0.0, seed=seed,
-                                   **_training_overrides(options))  # fmt: skip
-    result = train(session, training)
+    result = train(session, training_config(seed, options))
     path.parent.mkdir(parents=True, exist_ok=True)
     return modelfile.save(path, result.model)
 
