@@ -135,10 +135,7 @@ def _fit(
     the states its earlier self got into), and its validation loss is taken with the
     executed previous actions too; early stopping always judges the closed-loop run.
     """
-    pool = [training_arrays(
-        fit, seed=config.seed, measured_previous=config.measured_previous, noise=config.noise,
-        random_previous=config.random_previous, null_windows=config.null_windows,
-    )]  # fmt: skip
+    pool = [first_pass_arrays(fit, config)]
     val_set = _tensors(training_arrays(
         validation, seed=config.seed + 1, measured_previous=config.measured_previous,
         balance=False, null_windows=config.null_windows,
@@ -163,6 +160,15 @@ def _fit(
         epochs += _pass(net, optimiser, train_set, (validation, val_set), config, order, round_,
                         best, progress)  # fmt: skip
     return net.eval(), epochs
+
+
+def first_pass_arrays(fit: Windows, config: TrainingConfig) -> TrainingArrays:
+    """The balanced training set of the first pass: intended, measured or random previous
+    actions, hard actions upsampled."""
+    return training_arrays(
+        fit, seed=config.seed, measured_previous=config.measured_previous, noise=config.noise,
+        random_previous=config.random_previous, null_windows=config.null_windows,
+    )  # fmt: skip
 
 
 def _pass(
