@@ -216,12 +216,16 @@ def test_the_evaluate_command_prints_table_ii_and_writes_the_plot(
 
 @pytest.mark.slow
 def test_ia_eval_quick_prints_the_per_user_table() -> None:
+    """Two users trained at once: each is reported as it finishes, the table in order."""
     result = subprocess.run(
-        [sys.executable, "-m", "assistio_sims.cli", "ia-eval", "--quick", "--seeds", "1",
-         "--severity", "mild", "--epochs", "1"],
+        [sys.executable, "-m", "assistio_sims.cli", "ia-eval", "--quick", "--seeds", "2",
+         "--severity", "mild", "--epochs", "1", "--jobs", "2"],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     out = result.stdout
     assert "std acc" in out and "IA acc" in out and "wrong-conf" in out
     assert out.count("PASS") + out.count("FAIL") == 3 and "all       mean" in out
+    assert "  mild seed 0: std" in out and "  mild seed 1: std" in out and "trained in" in out
+    rows = [line.split()[:2] for line in out.splitlines() if line.startswith("mild ")]
+    assert rows[:2] == [["mild", "0"], ["mild", "1"]] and rows[2] == ["mild", "mean"]

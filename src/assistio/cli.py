@@ -24,6 +24,7 @@ from assistio.plugin import PluginConfig
 from assistio.runner import EXIT_ERROR, EXIT_SIGINT, EXIT_SIGTERM, Runner
 from assistio.sim import SimContext, Simulator
 from assistio.status import StatusLine
+from assistio.usermodel.hyperparameters import TrainingConfig
 
 EXIT_USAGE = 2
 
@@ -243,7 +244,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     collection = dataset.load_collection(args.data)
     try:
-        from assistio.usermodel.training import TrainingConfig, train
+        from assistio.usermodel.training import train
     except ImportError:
         return _fail("training needs torch: pip install 'assistio[train]'", EXIT_ERROR)
     defaults = TrainingConfig()
@@ -367,9 +368,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("data", help="collection file from `assistio collect`")
     p.add_argument("--out", required=True, metavar="MODEL", help="model file to write")
     p.add_argument("--epochs", type=int, metavar="N",
-                   help="at most N epochs in the first pass (early stopping)")  # fmt: skip
+                   help="at most N epochs in the first pass (early stopping; default: "
+                        f"{TrainingConfig.epochs})")  # fmt: skip
     p.add_argument("--rounds", type=int, metavar="R",
-                   help="closed-loop rounds after the first pass (default: 1)")  # fmt: skip
+                   help="closed-loop rounds after the first pass (default: "
+                        f"{TrainingConfig.rounds})")  # fmt: skip
     p.add_argument("--seed", type=int, metavar="S", help="seed of the whole training (0)")
     p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
     p.set_defaults(func=cmd_train)

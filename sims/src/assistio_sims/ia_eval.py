@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -124,17 +125,21 @@ def main(severities: Sequence[str] = SEVERITIES, seeds: int | Sequence[int] = 5,
           f"{', '.join(map(str, chosen))}), "
           f"train on session 0, test on session 1{' (quick mode)' if quick else ''}",
           flush=True)  # fmt: skip
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+    with ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else nullcontext() as pool:
+        if pool is None:
+            done: Iterable[PersonResult] = (evaluate_person(s, seed, settings, model)
+                                            for s, seed in people)  # fmt: skip
+        else:
             futures = [pool.submit(evaluate_person, s, seed, settings, model) for s, seed in people]
-            results = [f.result() for f in futures]
-    else:
+            done = (f.result() for f in as_completed(futures))
         results = []
-        for s, seed in people:
-            results.append(evaluate_person(s, seed, settings, model))
-            e = results[-1].evaluation
-            print(f"  {s} seed {seed}: std {100 * e.standard:.1f} %, "
-                  f"IA {100 * e.interface_aware:.1f} %", flush=True)  # fmt: skip
+        for result in done:
+            results.append(result)
+            e = result.evaluation
+            print(f"  {result.severity} seed {result.seed}: std {100 * e.standard:.1f} %, "
+                  f"IA {100 * e.interface_aware:.1f} %, trained in {result.train_seconds:.0f} s",
+                  flush=True)  # fmt: skip
+    results.sort(key=lambda r: people.index((r.severity, r.seed)))  # as they were asked for
     print(format_report(results))
     print(f"total {time.perf_counter() - started:.0f} s")
     if plot_path is not None:
