@@ -358,7 +358,7 @@ def test_a_simulated_person_runs_straight_on_into_the_next_prompt() -> None:
         straight_on += 1
         assert labels[shown[0]] == before  # still doing the previous action
         onset = shown[0] + np.argmax(labels[shown[0] :] != before)
-        assert (onset - shown[0]) * DT >= reaction
+        assert (onset - shown[0]) * DT >= reaction - DT  # the reaction, to a sample
     assert straight_on > 5
 
 

@@ -10,7 +10,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import numpy.typing as npt
 import pytest
 from usermodel_data import simulated_collection
 
@@ -35,12 +34,7 @@ from assistio.usermodel.modelfile import ModelFile, ModelFileError
 
 torch = pytest.importorskip("torch")
 from assistio.usermodel.model import IntentGRU, interface_aware_loss  # noqa: E402
-from assistio.usermodel.training import (  # noqa: E402
-    Progress,
-    TrainingConfig,
-    train,
-    validation_score,
-)
+from assistio.usermodel.training import TrainingConfig, train  # noqa: E402
 
 #: Two epochs: a higher rate than the paper's 1e-4 so that they learn enough to beat the
 #: standard map (the full schedule is exercised by `assistio-sims ia-eval`).
@@ -53,15 +47,8 @@ def short() -> Collection:
 
 
 @pytest.fixture(scope="module")
-def progress(short: Collection) -> tuple[object, list[Progress]]:
-    """One TINY training and the progress it reported."""
-    seen: list[Progress] = []
-    return train(short, TINY, seen.append), seen
-
-
-@pytest.fixture(scope="module")
-def trained(short: Collection, progress: tuple[object, list[Progress]]) -> tuple[object, object]:
-    return progress[0], train(short, TINY)
+def trained(short: Collection) -> tuple[object, object]:
+    return train(short, TINY), train(short, TINY)
 
 
 def random_model(seed: int = 0, hidden: int = 60, layers: int = 3) -> tuple[IntentGRU, ModelFile]:
@@ -178,28 +165,19 @@ def test_upsampling_balances_with_noise(short: Collection) -> None:
     np.testing.assert_array_equal(again.x, arrays.x)  # seeded
 
 
-def test_windows_past_soft_are_copied_with_the_hard_windows(short: Collection) -> None:
-    """A pulse's release, or a spike, keeps its odds against a pulse: copied at one rate."""
+def test_dead_band_nulls_are_copied_with_the_hard_windows(short: Collection) -> None:
+    """A pulse's release keeps its odds against the pulse: both are copied at one rate."""
     windows = build_windows(short)
     arrays, plain = training_arrays(windows, seed=1), training_arrays(windows, balance=False)
-    counts = np.bincount(plain.y[plain.y >= 0], minlength=len(OUTPUTS))
-    rate = counts.max() / counts[list(dataset.HARD_OUTPUTS)].mean()
-
-    def other(a: dataset.TrainingArrays) -> npt.NDArray[np.bool_]:
-        return ~np.isin(a.y, dataset.HARD_OUTPUTS)
-
-    def past_soft(a: dataset.TrainingArrays) -> npt.NDArray[np.bool_]:
-        return np.abs(a.x[:, :, 0]).max(axis=1) > dataset.DEAD_BAND
-
-    before = (other(plain) & past_soft(plain)).sum()
-    assert 50 < before < other(plain).sum()  # releases, spikes, soft overshoot
-    assert (plain.y[past_soft(plain) & other(plain)] == dataset.NO_OUTPUT).any()
-    assert (plain.y[past_soft(plain) & other(plain)] >= 0).any()  # spikes during soft
-    copies = len(arrays.y) - len(plain.y) - (np.isin(arrays.y, dataset.HARD_OUTPUTS).sum()
-                                             - np.isin(plain.y, dataset.HARD_OUTPUTS).sum())
-    assert copies == pytest.approx(before * (rate - 1), rel=0.05)
-    within = [(other(a) & ~past_soft(a)).sum() for a in (plain, arrays)]
-    assert within[1] == pytest.approx(within[0], rel=0.03)  # soft holds not copied (noise aside)
+    hard = [np.isin(a.y, dataset.HARD_OUTPUTS).sum() for a in (plain, arrays)]
+    null = [int((a.y == dataset.NO_OUTPUT).sum()) for a in (plain, arrays)]
+    last = plain.x[:, -1, 0]
+    dead_band = (plain.y == dataset.NO_OUTPUT) & (dataset.measure(last) == NULL)
+    assert 50 < dead_band.sum() < null[0]  # the rest are breath or spikes read as actions
+    copies = dead_band.sum() * (hard[1] / hard[0] - 1)  # the dead band at the hard rate only
+    assert null[1] - null[0] == pytest.approx(copies, rel=0.05)
+    soft = [((a.y >= 0) & ~np.isin(a.y, dataset.HARD_OUTPUTS)).sum() for a in (plain, arrays)]
+    assert soft[1] == soft[0]  # the soft actions are not copied
 
 
 def test_null_windows_are_those_the_filter_may_replace(short: Collection) -> None:
@@ -279,22 +257,6 @@ def test_trained_model_in_closed_loop(trained: tuple[object, object]) -> None:
     assert meta["training"]["config"]["hidden"] == 60
     assert meta["training"]["config"]["rounds"] == 1
     assert result.epochs == 3  # type: ignore[attr-defined]
-
-
-def test_training_keeps_the_best_closed_loop_score(
-    progress: tuple[object, list[Progress]],
-) -> None:
-    """Early stopping and the kept weights go by α·A_w − β·P in closed loop, over passes."""
-    result, seen = progress
-    validation = result.validation  # type: ignore[attr-defined]
-    scores = [p.validation_score for p in seen]
-    assert [p.round for p in seen] == [0, 0, 1]
-    assert validation_score(validation, TINY) == pytest.approx(max(scores))
-    best_so_far = np.maximum.accumulate(scores)
-    assert [p.best for p in seen] == [True, *(np.diff(best_so_far) > 0)]
-    assert validation_score(validation, TINY) == pytest.approx(
-        TINY.alpha * validation.correct_confident - TINY.beta * validation.wrong_confident
-    )
 
 
 # -- model files -----------------------------------------------------------------

@@ -284,8 +284,7 @@ class _TrainBar:
         stage = f"round {p.round}/{p.rounds} " if p.rounds else ""
         line = (
             f"{stage}epoch {p.epoch}/{p.epochs} [{'#' * filled}{'.' * (self.width - filled)}] "
-            f"train {p.train_loss:.3f} val {p.validation_loss:.3f} "
-            f"score {p.validation_score:.3f}{mark}"
+            f"train {p.train_loss:.3f} val {p.validation_loss:.3f}{mark}"
         )
         print(f"\r\x1b[2K{line}", end="", file=sys.stderr, flush=True)
         self.drawn = True

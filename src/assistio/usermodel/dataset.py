@@ -301,7 +301,7 @@ def training_arrays(
 
     With `balance`, the rarer hard actions are upsampled to the count of the most frequent
     output, each copy with Gaussian noise (std `noise`) on ρ, as the paper does, and the
-    other windows past soft with them (see `_upsample_hard`).
+    dead-band null windows with them (see `_upsample_hard`).
     """
     rng = np.random.default_rng([seed, 11])
     keep = windows.target != NULL
@@ -319,7 +319,8 @@ def training_arrays(
     pressure, y = windows.pressure, np.where(windows.target == NULL, NO_OUTPUT,
                                              TO_OUTPUT[windows.target])  # fmt: skip
     if balance and len(y):
-        pressure, chosen, y = _upsample_hard(pressure, chosen, y, rng, noise)
+        dead_band = (y == NO_OUTPUT) & (windows.measured == NULL)
+        pressure, chosen, y = _upsample_hard(pressure, chosen, y, dead_band, rng, noise)
     return TrainingArrays(encode(pressure, chosen), y.astype(np.int64))
 
 
@@ -333,27 +334,26 @@ def _upsample_hard(
     pressure: npt.NDArray[np.float32],
     previous: IntArray,
     y: IntArray,
+    dead_band: npt.NDArray[np.bool_],
     rng: np.random.Generator,
     noise: float,
 ) -> tuple[npt.NDArray[np.float32], IntArray, IntArray]:
     """Noisy copies that make each hard action as frequent as the commonest output.
 
-    Every other window whose breath goes past soft (the release of a pulse, an accidental
-    spike at rest or during a soft hold, a soft overshoot) is copied with them, at the
-    hard actions' mean rate. Those windows share their pressures with the hard pulses;
-    copying the hard labels alone would multiply the odds of "hard" there by the
-    upsampling factor, and the model would be sure of hard on every spike and release,
-    wrong-confident. Copied together, the odds past soft stay those of the person's data.
+    The dead-band nulls (`dead_band`: mostly the release of a pulse, the rest the rise
+    and fall of a spike at rest) are copied with them at the hard actions' mean rate.
+    They come with the hard pulses and share their pressures; copying the hard labels
+    alone would multiply the odds of "hard" there, and the model would replace the
+    release of every pulse by hard, sure of it. The other intended nulls are not copied.
     """
     counts = np.bincount(y[y >= 0], minlength=len(OUTPUTS))
     hard = list(HARD_OUTPUTS)
     if counts[hard].min() == 0 or counts[hard].max() >= counts.max():
         return pressure, previous, y
     factor = np.ones(len(y))
-    past_soft = np.abs(pressure).max(axis=1) > DEAD_BAND
-    factor[past_soft] = counts.max() / counts[hard].mean()
     for c in hard:
         factor[y == c] = counts.max() / counts[c]
+    factor[dead_band] = counts.max() / counts[hard].mean()
     extra = factor - 1.0
     copies = np.floor(extra).astype(np.int64) + (rng.random(len(y)) < extra % 1.0)
     picks = np.repeat(np.arange(len(y)), copies)

@@ -27,17 +27,14 @@ class TrainingConfig:
     #: Ours, as is `patience`: at lr 1e-4 the validation loss still falls by ~0.003 an
     #: epoch late in training but jumps by 0.01-0.03 from epoch to epoch, so a short
     #: patience (2 and 5 before) cut the rate and stopped noisy (severe) users at 10-12
-    #: epochs while they were still improving. The rate is cut after 4 epochs without a
-    #: better validation loss.
+    #: epochs while they were still improving. Now the rate is cut after 4 epochs without
+    #: a better validation loss and training stops after 8: one cut, then 4 more epochs.
     lr_patience: int = 3
-    #: At most, in the first pass; early stopping may end sooner. The validation score
-    #: gains under 0.01 after epoch ~28 (moderate and severe users), and this keeps a
-    #: 7-minute session under 5 minutes of training on one core.
-    epochs: int = 28
-    #: Ours (Table I has none): this small GRU costs per step, not per window, so 128
-    #: trains ~25 % faster an epoch than 64 and scored the same on the users tried.
-    batch_size: int = 128
-    #: Early stopping: epochs without a better validation score (`validation_score`).
+    #: At most, in the first pass; early stopping may end sooner. With the closed-loop
+    #: round this keeps a 7-minute session under 5 minutes of training on one core.
+    epochs: int = 36
+    batch_size: int = 64
+    #: Early stopping: epochs without a better validation loss.
     patience: int = 8
     #: Share of the collection held out for testing (the paper's 20 %), then the share of
     #: the rest used for validation; both split by time.
@@ -46,18 +43,15 @@ class TrainingConfig:
     measured_previous: float = 0.5
     #: Closed-loop rounds after the first pass (DAgger): run Algorithm 1 with the model
     #: over the training windows, add them with the previous action it executed, and train
-    #: on, because at run time the model is fed its own output, mistakes included. None by
-    #: default: since the kept weights go by the closed-loop validation score, a round
-    #: never beat the first pass (four users tried) and cost a quarter of the time;
-    #: `random_previous` is what teaches the model that the fed-back action can be wrong.
-    rounds: int = 0
+    #: on, because at run time the model is fed its own output, mistakes included.
+    rounds: int = 1
     #: At most, per closed-loop round (early stopping as in the first pass); a round's
     #: epoch costs two of the first pass (the aggregate holds both sets).
     round_epochs: int = 5
     #: Share of training windows with a random previous action: the fed-back action can
     #: be wrong, and a model that trusts it blindly locks onto its own mistakes.
     random_previous: float = 0.2
-    #: Train the intended-null windows the filter may act on to be uncertain (NO_OUTPUT).
+    #: Train the intended-null windows of the dead band to be uncertain (NO_OUTPUT).
     null_windows: bool = True
     noise: float = 0.01
     seed: int = 0

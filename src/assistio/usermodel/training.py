@@ -1,11 +1,10 @@
 """Train a user model from a collection (paper Table I); needs torch (`assistio[train]`).
 
-At run time the filter feeds the model its own previously executed action, which can be
-wrong: a model that only ever saw a correct previous action copies it and locks onto its
-own errors. So training feeds intended, measured and random previous actions, and judges
-every epoch by Algorithm 1 run in closed loop over the validation windows (the weights
-kept are the best of those). Optional closed-loop rounds (DAgger) train on with the
-previous actions the model itself executed.
+At run time the filter feeds the model its own previously executed action, so after a
+first pass on the intended and measured previous actions, closed-loop rounds (DAgger)
+run Algorithm 1 over the training windows and train on with the previous action it
+actually executed, mistakes included: a model that only ever saw a correct previous
+action copies it and locks onto its own errors.
 
 Seeded and deterministic: the seed drives the split-independent parts (previous-action
 swaps, upsampling noise, weight init, batch order, dropout), torch runs deterministic
@@ -15,11 +14,10 @@ algorithms on a fixed number of threads, so one seed on one machine gives one mo
 from __future__ import annotations
 
 import copy
-import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -46,8 +44,6 @@ class Progress:
     epochs: int
     train_loss: float
     validation_loss: float
-    #: `validation_score` of the epoch: what early stopping and the kept weights go by.
-    validation_score: float
     best: bool
     #: 0 for the first pass, then the closed-loop round.
     round: int = 0
@@ -132,8 +128,8 @@ def _fit(
 
     Each round adds the training windows with the previous action the current model
     executed (the DAgger aggregate: earlier rounds stay, so the model does not forget
-    the states its earlier self got into), and its validation loss is taken with the
-    executed previous actions too; early stopping always judges the closed-loop run.
+    the states its earlier self got into) and validates in closed loop too, so early
+    stopping judges the model as the filter will use it.
     """
     pool = [first_pass_arrays(fit, config)]
     val_set = _tensors(training_arrays(
@@ -143,7 +139,7 @@ def _fit(
     net = IntentGRU(config.hidden, config.layers, config.dropout)
     optimiser = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     order = torch.Generator().manual_seed(config.seed)
-    epochs, best = 0, _Best()
+    epochs = 0
     for round_ in range(config.rounds + 1):
         if round_:
             model = _runtime(net, config)
@@ -157,8 +153,7 @@ def _fit(
                 null_windows=config.null_windows,
             ))  # fmt: skip
         train_set = _tensors(_concatenate(pool))
-        epochs += _pass(net, optimiser, train_set, (validation, val_set), config, order, round_,
-                        best, progress)  # fmt: skip
+        epochs += _pass(net, optimiser, train_set, val_set, config, order, round_, progress)
     return net.eval(), epochs
 
 
@@ -175,60 +170,33 @@ def _pass(
     net: IntentGRU,
     optimiser: torch.optim.Optimizer,
     train_set: tuple[torch.Tensor, torch.Tensor],
-    validation: tuple[Windows, tuple[torch.Tensor, torch.Tensor]],
+    val_set: tuple[torch.Tensor, torch.Tensor],
     config: TrainingConfig,
     order: torch.Generator,
     round_: int,
-    best: _Best,
     progress: Callable[[Progress], None] | None,
 ) -> int:
-    """Epochs with early stopping; leaves `net` at the best-scoring weights of every pass so
-    far (`best`), so a closed-loop round that does not beat the weights before it leaves them.
-
-    The rate follows the validation loss (smooth, so a plateau means one); which epoch is
-    kept, and when to stop, follow `validation_score`, the model as the filter runs it.
-    The loss alone can prefer a model that is unsure everywhere: with many `NO_OUTPUT`
-    windows its penalty term is lowest there, and a noisy user's training once stopped
-    at such a model (correct-confident 15 %) while its loss was at its best.
-    """
-    windows, val_set = validation
+    """Epochs with early stopping; leaves `net` at its best validation epoch."""
     limit = config.round_epochs if round_ else config.epochs
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimiser, factor=config.lr_factor, patience=config.lr_patience
     )
-    stale, epoch = 0, 0
+    best, best_state, stale, epoch = float("inf"), copy.deepcopy(net.state_dict()), 0, 0
     for epoch in range(1, limit + 1):
         train_loss = _epoch(net, optimiser, train_set, config, order)
         val_loss = _validation_loss(net, val_set, config)
         scheduler.step(val_loss)
-        val_score = validation_score(score(_runtime(net, config), windows), config)
-        improved = val_score > best.score
+        improved = val_loss < best
         if improved:
-            best.score, best.state, stale = val_score, copy.deepcopy(net.state_dict()), 0
+            best, best_state, stale = val_loss, copy.deepcopy(net.state_dict()), 0
         else:
             stale += 1
         if progress is not None:
-            progress(Progress(epoch, limit, train_loss, val_loss, val_score, improved,
-                              round_, config.rounds))  # fmt: skip
+            progress(Progress(epoch, limit, train_loss, val_loss, improved, round_, config.rounds))
         if stale >= config.patience:
             break
-    if best.state:
-        net.load_state_dict(best.state)
+    net.load_state_dict(best_state)
     return epoch
-
-
-@dataclass
-class _Best:
-    """The best validation score seen in training and the weights that had it."""
-
-    score: float = -math.inf
-    state: dict[str, torch.Tensor] = field(default_factory=dict)
-
-
-def validation_score(scores: Scores, config: TrainingConfig) -> float:
-    """α·A_w − β·P of the closed-loop run: the paper's tuning objective A_w with the
-    penalty of eq. 2, counted (not the loss's soft versions) as the filter would act."""
-    return config.alpha * scores.correct_confident - config.beta * scores.wrong_confident
 
 
 def _runtime(net: IntentGRU, config: TrainingConfig) -> UserModel:
