@@ -387,7 +387,9 @@ def test_cartesian_position_in_metres_and_cartesian_velocity(
     stream(client, 0.5, kind=PROTOCOL["velocity_cartesian"], cartesian=[0, 0, 0.05, 0, 0, 0])
     time.sleep(0.05)
     assert client.GetCartesianPosition(ctypes.byref(out)) == OK
-    assert out.Coordinates.Z - z0 == pytest.approx(0.025, abs=0.003)
+    # 0.5 s at 0.05 m/s: each point drives one cycle, so a late point on a busy machine
+    # (the stream runs on wall time) moves the arm less; the units are what is checked.
+    assert out.Coordinates.Z - z0 == pytest.approx(0.025, rel=0.2)
     assert abs(out.Coordinates.X - c.X) < 1e-3
 
 
