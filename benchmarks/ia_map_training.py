@@ -3,7 +3,7 @@
 Measured: ``training.train`` with the default ``TrainingConfig`` (what ``assistio train``
 runs) on one simulated collection session of a moderate user, the paper's ~7 minutes
 with breaks: the whole run, and its time per epoch (the interface-aware loss, the
-closed-loop validation score each epoch, early stopping).
+validation loss each epoch, early stopping, the closed-loop round).
 
 Anchor: a bare torch loop over the same training arrays with the same network, batch
 size, optimiser and thread count, plain cross-entropy and nothing else, timed for a few

@@ -51,7 +51,7 @@ class TrainingConfig:
     #: Share of training windows with a random previous action: the fed-back action can
     #: be wrong, and a model that trusts it blindly locks onto its own mistakes.
     random_previous: float = 0.2
-    #: Train the intended-null windows of the dead band to be uncertain (NO_OUTPUT).
+    #: Train the intended-null windows the filter may act on to be uncertain (NO_OUTPUT).
     null_windows: bool = True
     noise: float = 0.01
     seed: int = 0
