@@ -69,7 +69,7 @@ def frames(pressure: np.ndarray, measured: np.ndarray, start: int) -> list[Frame
 def run_filter(stage: InterfaceAwareMap, batch: list[Frame]) -> tuple[list[float], list[int]]:
     times, previous = [], []
     for frame in batch:
-        previous.append(stage._executed)
+        previous.append(stage.previous_action)
         t0 = time.perf_counter()
         stage.step(frame)
         times.append(time.perf_counter() - t0)

@@ -58,13 +58,13 @@ def test_accuracy_is_the_share_of_intended_actions() -> None:
 
 
 def by_previous(model: dict[int, list[np.ndarray]], default: list[np.ndarray]) -> np.ndarray:
-    """(5, n, 4) probabilities: `model[a]` had action a been executed before, else default."""
+    """(5, n, 4) probabilities: `model[a]` had action a been commanded before, else default."""
     return np.stack([np.stack(model.get(a, default)) for a in range(len(ACTIONS))])
 
 
-def test_algorithm_1_feeds_back_the_executed_action() -> None:
+def test_algorithm_1_feeds_back_its_command() -> None:
     # A soft sip that overshoots into hard for two samples. The model knows the overshoot
-    # only once soft-sip was executed; after anything else it is unsure.
+    # only once soft-sip was commanded; after anything else it is unsure.
     measured = np.array([A["soft-sip"], A["hard-sip"], A["hard-sip"], A["soft-sip"]])
     n = len(measured)
     probs = by_previous({A["soft-sip"]: [SURE["soft-sip"]] * n}, [UNSURE] * n)
@@ -78,7 +78,7 @@ def test_algorithm_1_feeds_back_the_executed_action() -> None:
     np.testing.assert_array_equal(ran.executed, [A["soft-sip"]] * 4)
     np.testing.assert_array_equal(ran.replaced, [False, True, True, True])
     assert ran.entropy[0] == pytest.approx(1.0) and ran.entropy[1] < EPS
-    # A restart (e.g. after a break) forgets the executed action: sample 2 is after null.
+    # A restart (e.g. after a break) forgets the command: sample 2 is after null.
     start[2] = True
     again = run_sequence(decisions, start, null_before)
     np.testing.assert_array_equal(
@@ -91,7 +91,9 @@ def test_algorithm_1_feeds_back_the_executed_action() -> None:
 
 def test_a_confident_mistake_locks_in_and_a_measured_null_is_kept() -> None:
     # After soft-sip the model is sure of soft-sip whatever happens: a hard sip prompted
-    # after a soft one is replaced, wrongly and confidently, until the person rests.
+    # after a soft one is replaced, wrongly and confidently. The rest in between is kept
+    # null for the robot, but the model, sure of soft-sip there too, is told it commanded
+    # soft-sip: only a model unsure at rest lets go (training shows it rest windows).
     measured = np.array([A["soft-sip"], A["hard-sip"], A["hard-sip"], A["null"], A["hard-sip"]])
     truth = np.array([A["soft-sip"], A["hard-sip"], A["hard-sip"], A["null"], A["hard-sip"]])
     n = len(measured)
@@ -104,20 +106,20 @@ def test_a_confident_mistake_locks_in_and_a_measured_null_is_kept() -> None:
     start[0] = True
     ran = run_sequence(decisions, start, np.full(n, A["soft-sip"]))
     np.testing.assert_array_equal(
-        ran.executed, [A["soft-sip"], A["soft-sip"], A["soft-sip"], A["null"], A["hard-sip"]]
+        ran.executed, [A["soft-sip"], A["soft-sip"], A["soft-sip"], A["null"], A["soft-sip"]]
     )
-    assert accuracy(truth, ran.executed) == 0.6 and accuracy(truth, measured) == 1.0
+    assert accuracy(truth, ran.executed) == 0.4 and accuracy(truth, measured) == 1.0
     prompted = TO_OUTPUT[truth] >= 0
     table = confidence_table(
         TO_OUTPUT[truth[prompted]], TO_OUTPUT[ran.inferred[prompted]], ran.entropy[prompted], EPS
     )
     hard, soft = OUTPUTS.index("hard-sip"), OUTPUTS.index("soft-sip")
-    np.testing.assert_array_equal(table.counts[hard], [1, 0, 2, 0])  # 2 wrong-confident
+    np.testing.assert_array_equal(table.counts[hard], [0, 0, 3, 0])  # 3 wrong-confident
     np.testing.assert_array_equal(table.counts[soft], [1, 0, 0, 0])
 
 
 def test_closed_loop_reports_the_fed_back_action() -> None:
-    """`closed_loop` gives each window the action executed before it, as the filter does."""
+    """`closed_loop` gives each window the action commanded before it, as the filter does."""
     from assistio.usermodel import modelfile
     from assistio.usermodel.dataset import WINDOW, Windows
     from assistio.usermodel.evaluation import closed_loop
@@ -128,18 +130,21 @@ def test_closed_loop_reports_the_fed_back_action() -> None:
     tensors["head.bias"] = np.array([0.0, 12.0, 0.0, 0.0], np.float32)  # sure: soft-sip
     meta = modelfile.describe(hidden=4, layers=1, dropout=0.0, epsilon=0.1, training={})
     model = UserModel(modelfile.ModelFile(tensors, meta))
-    last = np.array([0.1, 0.4, 0.0, -0.1], np.float32)  # soft, dead band, rest, soft
-    measured = np.array([A["soft-sip"], A["null"], A["null"], A["soft-puff"]], np.int8)
+    last = np.array([0.1, 0.4, 0.0, 0.0, -0.1], np.float32)  # soft, dead band, rest x2, soft
+    measured = np.array([A["soft-sip"], A["null"], A["null"], A["null"], A["soft-puff"]], np.int8)
     windows = Windows(
         pressure=np.repeat(last[:, None], WINDOW, axis=1),
-        previous=measured, previous_measured=np.array([A["null"]] * 3 + [A["hard-sip"]], np.int8),
-        target=measured, measured=measured, end=np.array([20, 21, 22, 40]),
+        previous=measured, previous_measured=np.array([A["null"]] * 4 + [A["hard-sip"]], np.int8),
+        target=measured, measured=measured, end=np.array([20, 21, 22, 23, 40]),
     )  # fmt: skip
     ran, previous = closed_loop(model, windows)
-    # The dead-band null is replaced, the null at rest kept; the last window starts a new
+    # The dead-band null is replaced, the nulls at rest kept for the robot, but the model
+    # is fed soft-sip after them, Algorithm 1's command; the last window starts a new
     # stretch (a break) and is fed the standard map's previous action.
-    assert [ACTIONS[a] for a in ran.executed] == ["soft-sip", "soft-sip", "null", "soft-sip"]
-    assert [ACTIONS[a] for a in previous] == ["null", "soft-sip", "soft-sip", "hard-sip"]
+    executed, fed = [ACTIONS[a] for a in ran.executed], [ACTIONS[a] for a in previous]
+    assert executed == ["soft-sip", "soft-sip", "null", "null", "soft-sip"]
+    assert [ACTIONS[a] for a in ran.commanded] == ["soft-sip"] * 5
+    assert fed == ["null", "soft-sip", "soft-sip", "soft-sip", "hard-sip"]
 
 
 def test_the_plot_is_a_png_with_a_bar_pair_per_user(tmp_path: Path) -> None:

@@ -16,7 +16,7 @@ from assistio.frame import Frame
 from assistio.messages import InterfaceAction, InterfaceSample, SipPuff
 from assistio.sim import SimContext
 from assistio.usermodel import modelfile
-from assistio.usermodel.dataset import OUTPUTS, WINDOW
+from assistio.usermodel.dataset import ACTIONS, OUTPUTS, WINDOW
 
 S = SipPuff
 
@@ -162,10 +162,23 @@ def test_only_new_samples_enter_the_window(tmp_path: Path) -> None:
     assert f.annotations["ia"]["inferred"] is None
 
 
-def test_feeds_back_its_executed_action(tmp_path: Path) -> None:
+def test_feeds_back_its_command(tmp_path: Path) -> None:
     stage = make_filter(constant_model(tmp_path / "sure.safetensors", SURE_SOFT_SIP))
     run(stage, [S.HARD_SIP] * (WINDOW + 1), pressure=0.6)
-    assert stage._executed == 1  # soft-sip, the previous action of the next window
+    assert ACTIONS[stage.previous_action] == "soft-sip"  # measured hard-sip, replaced
+
+
+def test_a_kept_null_is_not_what_the_model_is_told(tmp_path: Path) -> None:
+    # A soft hold that lapses to rest: the guard keeps the null for the robot, but the
+    # model is told Algorithm 1's command (soft-sip), the previous action it was trained on.
+    stage = make_filter(constant_model(tmp_path / "sure.safetensors", SURE_SOFT_SIP))
+    frames = run(stage, [S.NULL] * (WINDOW + 2), pressure=0.0)
+    assert frames[-1].action.label == S.NULL
+    assert frames[-1].annotations["ia"] == {
+        "measured": "null", "inferred": "soft-sip", "H": pytest.approx(0.0, abs=1e-3),
+        "replaced": False,
+    }  # fmt: skip
+    assert ACTIONS[stage.previous_action] == "soft-sip"
 
 
 def test_configuration_errors(tmp_path: Path) -> None:

@@ -1,10 +1,12 @@
 """`interface-aware-map`: the learned user model corrects the measured action (Algorithm 1).
 
-From the last 10 pressure samples (120 Hz) and the action this filter executed last, the
-user model infers the intended action and its normalised entropy H. When H < ε the
+From the last 10 pressure samples (120 Hz) and the action Algorithm 1 commanded last,
+the user model infers the intended action and its normalised entropy H. When H < ε the
 inferred action is commanded, otherwise the measured one from the upstream
-`threshold-map`; a measured null passes unless it lies in the dead band past soft, and
-a mode switch needs the breath past soft on its side (see `usermodel.runtime.assist`).
+`threshold-map`. Two guards then gate what reaches the robot: a measured null passes
+unless it lies in the dead band past soft, and a mode switch needs the breath past soft
+on its side (see `usermodel.runtime.assist`, also for why the model is fed the command
+from before the guards).
 Inference is numpy (`usermodel.runtime`): torch is needed only to train.
 """
 
@@ -52,6 +54,12 @@ class InterfaceAwareMap(Filter):
         self.epsilon = 0.0
         self.reset()
 
+    @property
+    def previous_action(self) -> int:
+        """The `ACTIONS` index the model is given as the previous action of the next window:
+        Algorithm 1's last command, before the guards."""
+        return self._commanded
+
     def setup(self, context: StageContext) -> None:
         config: InterfaceAwareMapConfig = self.config  # type: ignore[assignment]
         path = context.sim.resolve(config.model) if context.sim else Path(config.model)
@@ -64,7 +72,7 @@ class InterfaceAwareMap(Filter):
         if self._stream is not None:
             self._stream.reset()
         self._seq: int | None = None
-        self._executed = NULL
+        self._commanded = NULL  # the model's previous action
         self._p: np.ndarray | None = None
         self._pressure = 0.0
 
@@ -75,21 +83,21 @@ class InterfaceAwareMap(Filter):
         if sample is not None and (self._seq is None or sample.seq > self._seq):
             self._seq = sample.seq
             self._pressure = float(sample.channels[self._index])
-            self._p = self._stream.push(self._pressure, self._executed)
+            self._p = self._stream.push(self._pressure, self._commanded)
         if measured is None:
             return
         m = ACTIONS.index(str(measured.label))
         if self._p is None:  # the first window is not full yet
-            self._executed = m
+            self._commanded = m
             frame.annotate(self.name, measured=ACTIONS[m], inferred=None, H=None, replaced=False)
             return
         assert self._model is not None
         config: InterfaceAwareMapConfig = self.config  # type: ignore[assignment]
         side = self._model.switch_side(self._pressure) if config.switch_past_soft else None
         decision = assist(self._p, m, self.epsilon, self._model.keeps_null(self._pressure), side)
-        self._executed = int(decision.executed[0])
+        self._commanded = int(decision.commanded[0])
         if decision.replaced[0]:
-            frame.action = InterfaceAction(measured.t, ACTIONS[self._executed])
+            frame.action = InterfaceAction(measured.t, ACTIONS[int(decision.executed[0])])
         frame.annotate(
             self.name,
             measured=ACTIONS[m],

@@ -2,8 +2,9 @@
 
 Both maps are scored against the ground-truth label of every held-out window: the
 standard threshold map, and the interface-aware map of Algorithm 1 (`runtime.assist`,
-the filter's own rule) fed back its previously *executed* action, as at run time (the
-intended previous action would flatter it: it nearly always equals the target).
+the filter's own rule) fed back its own previous command, as at run time (the intended
+previous action would flatter it: it nearly always equals the target). The map's
+accuracy is that of what passes the filter's guards to the robot (`executed`).
 `closed_loop` is shared with training, whose closed-loop rounds learn from it.
 Table II splits the model's inferences on the prompted (non-null) windows into
 correct/wrong × confident (H < ε)/uncertain, per action; `plot` draws Fig. 7.
@@ -16,8 +17,9 @@ sequential part only picks among those decisions.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -38,27 +40,25 @@ def accuracy(truth: npt.ArrayLike, actions: npt.ArrayLike) -> float:
 def run_sequence(decisions: Sequence[Decision], restart: npt.ArrayLike,
                  restart_previous: npt.ArrayLike) -> Decision:  # fmt: skip
     """Algorithm 1 along a sequence: `decisions[a]` is every row's decision had action a
-    been executed just before; where `restart` is set (a new stretch of samples) the
-    previous action is `restart_previous` instead of the last executed one."""
+    been commanded just before; where `restart` is set (a new stretch of samples) the
+    previous action is `restart_previous` instead of the last commanded one."""
     restart = np.asarray(restart, bool)
     again = np.asarray(restart_previous, np.int64)
-    executed_by = np.stack([d.executed for d in decisions])
-    n = executed_by.shape[1]
+    commanded_by = np.stack([d.commanded for d in decisions])
+    n = commanded_by.shape[1]
     chosen = np.empty(n, np.int64)
     previous = int(again[0]) if n else 0
     for k in range(n):
         if restart[k]:
             previous = int(again[k])
         chosen[k] = previous
-        previous = int(executed_by[previous, k])
+        previous = int(commanded_by[previous, k])
     rows = np.arange(n)
-    pick = np.stack([d.inferred for d in decisions]), np.stack([d.entropy for d in decisions])
-    return Decision(
-        inferred=pick[0][chosen, rows],
-        entropy=pick[1][chosen, rows],
-        executed=executed_by[chosen, rows],
-        replaced=np.stack([d.replaced for d in decisions])[chosen, rows],
-    )
+
+    def pick(field: str) -> npt.NDArray[Any]:
+        return np.stack([getattr(d, field) for d in decisions])[chosen, rows]
+
+    return Decision(**{f.name: pick(f.name) for f in fields(Decision)})
 
 
 @dataclass(frozen=True)
@@ -169,7 +169,7 @@ def held_out(windows: Windows, *, whole: bool = False) -> Windows:
 
 def closed_loop(model: UserModel, windows: Windows, epsilon: float | None = None, *,
                 switch_past_soft: bool = True) -> tuple[Decision, Ints]:  # fmt: skip
-    """Algorithm 1 run over `windows` in time order, fed its own executed actions.
+    """Algorithm 1 run over `windows` in time order, fed its own commands.
 
     Returns the decisions and the previous action each window was given: what the filter
     would have fed the model there. Each stretch of consecutive samples (split by breaks
@@ -189,7 +189,7 @@ def closed_loop(model: UserModel, windows: Windows, epsilon: float | None = None
     restart[1:] = np.diff(windows.end) != 1  # a break or the edge of the split
     ran = run_sequence(decisions, restart, windows.previous_measured)
     previous = np.empty(len(windows), np.int64)
-    previous[1:] = ran.executed[:-1]
+    previous[1:] = ran.commanded[:-1]
     previous[restart] = windows.previous_measured[restart]
     return ran, previous
 
@@ -211,7 +211,7 @@ class Scores:
 
 
 def score(model: UserModel, windows: Windows, epsilon: float | None = None) -> Scores:
-    """Scores of Algorithm 1 run over `windows` with `model`, fed its executed actions."""
+    """Scores of Algorithm 1 run over `windows` with `model`, fed its own commands."""
     epsilon = model.epsilon if epsilon is None else epsilon
     if len(windows) == 0:
         return Scores(0, *(float("nan"),) * 5)
@@ -231,7 +231,7 @@ def score(model: UserModel, windows: Windows, epsilon: float | None = None) -> S
 
 
 def evaluate(model: UserModel, windows: Windows, epsilon: float | None = None) -> Evaluation:
-    """Score the standard map and Algorithm 1 (previous executed action) on `windows`."""
+    """Score the standard map and Algorithm 1 (fed its previous command) on `windows`."""
     epsilon = model.epsilon if epsilon is None else epsilon
     ran, _ = closed_loop(model, windows, epsilon)
     target = windows.target.astype(np.int64)

@@ -47,12 +47,16 @@ def normalised_entropy(p: Array) -> Array:
 
 @dataclass(frozen=True)
 class Decision:
-    """Algorithm 1 for each row: the inferred action, its H, what is executed, and whether."""
+    """Algorithm 1 for each row: the inferred action and its H, what Algorithm 1 commands,
+    what passes the guards to the robot (executed), and whether that is the inferred one."""
 
     inferred: npt.NDArray[np.int64]  # ACTIONS index
     entropy: npt.NDArray[np.float64]
     executed: npt.NDArray[np.int64]  # ACTIONS index
     replaced: npt.NDArray[np.bool_]
+    #: Algorithm 1's own command, before the guards: the inferred action where H < ε,
+    #: else the measured one. The model's previous action at the next step (see `assist`).
+    commanded: npt.NDArray[np.int64]  # ACTIONS index
 
 
 def assist(probabilities: Array, measured: npt.ArrayLike, epsilon: float,
@@ -70,6 +74,13 @@ def assist(probabilities: Array, measured: npt.ArrayLike, epsilon: float,
     the soft band. A switch made early on a pulse's rise gains a few samples; one made
     on the start of a soft command, or on a release swinging through zero, is the
     unintended mode switch the interface-aware map is there to prevent.
+
+    The guards gate what reaches the robot, not what the model is told it commanded: the
+    next step's previous action is `commanded`, Algorithm 1's choice before them. Fed the
+    guarded action, the model would be told "null" through every lapse of a soft hold
+    (kept at rest) and "soft" through the rise of every pulse (a switch not yet allowed),
+    neither of which is the intended previous action it was trained on, and would lose
+    track of what the person is doing exactly where the paper's map is meant to help.
     """
     p = np.atleast_2d(probabilities)
     measured = np.asarray(measured, np.int64).reshape(len(p))
@@ -78,11 +89,18 @@ def assist(probabilities: Array, measured: npt.ArrayLike, epsilon: float,
         rest &= np.asarray(keep_null, bool).reshape(len(p))
     inferred = FROM_OUTPUT[np.argmax(p, axis=-1)]
     entropy = normalised_entropy(p)
-    replaced = (entropy < epsilon) & ~rest
+    confident = entropy < epsilon
+    replaced = confident & ~rest
     if switch_side is not None:
         side = np.asarray(switch_side, np.int64).reshape(len(p))
         replaced &= ~np.isin(inferred, HARD) | (SIDE[inferred] == side)
-    return Decision(inferred, entropy, np.where(replaced, inferred, measured), replaced)
+    return Decision(
+        inferred=inferred,
+        entropy=entropy,
+        executed=np.where(replaced, inferred, measured),
+        replaced=replaced,
+        commanded=np.where(confident, inferred, measured),
+    )
 
 
 @dataclass(frozen=True)
