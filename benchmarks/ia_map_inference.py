@@ -1,8 +1,8 @@
 """Per-step inference of the `interface-aware-map` filter (numpy) against torch eager.
 
 Anchor: torch eager inference of the same model, as a torch deployment would run it each
-step: the 10 × 6 window tensor built from the last 10 samples and the previous executed
-action, ``net(x)`` and softmax under ``torch.inference_mode()`` with one thread.
+step: the 10 × 6 window tensor built from the last 10 samples and the filter's previous
+command, ``net(x)`` and softmax under ``torch.inference_mode()`` with one thread.
 
 Measured: ``InterfaceAwareMap.step`` on pipeline frames (a 120 Hz simulated sip/puff
 session, one new sample per step, the measured action from the standard map), which

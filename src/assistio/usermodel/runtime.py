@@ -37,6 +37,8 @@ Array = npt.NDArray[np.floating[Any]]
 #: ACTIONS indices of the hard actions, and each action's side: +1 sip, -1 puff, 0 null.
 HARD = np.array([i for i, a in enumerate(ACTIONS) if a.startswith("hard")], np.int64)
 SIDE = np.array([1 if a.endswith("sip") else -1 if a.endswith("puff") else 0 for a in ACTIONS])
+#: Per ACTIONS index, whether it is hard: a lookup (np.isin costs ~20 µs a filter step).
+IS_HARD = np.isin(np.arange(len(ACTIONS)), HARD)
 
 
 def normalised_entropy(p: Array) -> Array:
@@ -93,7 +95,7 @@ def assist(probabilities: Array, measured: npt.ArrayLike, epsilon: float,
     replaced = confident & ~rest
     if switch_side is not None:
         side = np.asarray(switch_side, np.int64).reshape(len(p))
-        replaced &= ~np.isin(inferred, HARD) | (SIDE[inferred] == side)
+        replaced &= ~IS_HARD[inferred] | (SIDE[inferred] == side)
     return Decision(
         inferred=inferred,
         entropy=entropy,
