@@ -501,12 +501,14 @@ def test_workspace_protective_stop_and_unlock() -> None:
 
 def test_joint_limit_protective_stop_and_unlock_delay() -> None:
     q0 = [2 * math.pi - 0.01, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0]
-    emu = make(q0=q0, unlock_delay=5.0)
+    # The limit is what is tested, not the watchdog: a commander thread starved for
+    # 70 ms on a loaded machine must not halt the arm short of it (failed once in CI).
+    emu = make(q0=q0, unlock_delay=5.0, watchdog_timeout=1.0)
     try:
         send_script(emu)
         cmd = Commander(emu.rtde_port)
         cmd.command("speedj", [0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
-        assert eventually(lambda: emu.controller.safety_mode == 3)
+        assert eventually(lambda: emu.controller.safety_mode == 3, timeout=10.0)
         assert "protective stop: joint position limit: shoulder_pan_joint" in emu.controller.events
         assert emu.world.state().q[0] < 2 * math.pi
         d = Dashboard(emu.dashboard_port)
