@@ -229,8 +229,40 @@ def test_ia_eval_quick_prints_the_per_user_table() -> None:
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     out = result.stdout
-    assert "std acc" in out and "IA acc" in out and "wrong-conf" in out
+    assert "std acc" in out and "IA acc" in out and "wrong-conf" in out and "(changed)" in out
     assert out.count("PASS") + out.count("FAIL") == 3 and "all       mean" in out
     assert "  mild seed 0: std" in out and "  mild seed 1: std" in out and "trained in" in out
     rows = [line.split()[:2] for line in out.splitlines() if line.startswith("mild ")]
     assert rows[:2] == [["mild", "0"], ["mild", "1"]] and rows[2] == ["mild", "mean"]
+
+
+def test_wrong_confident_is_split_into_wrong_way_and_changed() -> None:
+    """Of Table II's wrong-confident, the diagnostics say how much was a wrong-way pulse
+    and how much the filter actually replaced (the rest the standard map got wrong too)."""
+    from assistio.usermodel import modelfile
+    from assistio.usermodel.dataset import WINDOW, Windows
+    from assistio.usermodel.evaluation import closed_loop, evaluate
+    from assistio.usermodel.runtime import UserModel
+
+    shapes = modelfile.expected_shapes(4, 1)
+    tensors = {name: np.zeros(shape, np.float32) for name, shape in shapes.items()}
+    tensors["head.bias"] = np.array([0.0, 12.0, 0.0, 0.0], np.float32)  # sure: soft-sip
+    meta = modelfile.describe(hidden=4, layers=1, dropout=0.0, epsilon=0.1, training={})
+    model = UserModel(modelfile.ModelFile(tensors, meta))
+    # A hard sip read as soft-sip (agreed with), one blown the wrong way (replaced), and a
+    # soft puff lapsing to rest (the null is kept): all three wrong and confident.
+    last = np.array([0.1, -0.1, 0.0], np.float32)
+    measured = np.array([A["soft-sip"], A["soft-puff"], A["null"]], np.int8)
+    target = np.array([A["hard-sip"], A["hard-sip"], A["soft-puff"]], np.int8)
+    windows = Windows(
+        pressure=np.repeat(last[:, None], WINDOW, axis=1), previous=target,
+        previous_measured=measured, target=target, measured=measured, end=np.array([20, 21, 22]),
+    )  # fmt: skip
+    executed = closed_loop(model, windows)[0].executed
+    assert [ACTIONS[a] for a in executed] == ["soft-sip", "soft-sip", "null"]
+    result = evaluate(model, windows)
+    # Means over the two prompted actions present (hard-sip: 2 windows, soft-puff: 1).
+    assert result.wrong_confident == pytest.approx(100.0)
+    assert result.wrong_confident_wrong_way == pytest.approx(25.0)  # half of hard-sip's
+    assert result.wrong_confident_changed == pytest.approx(25.0)  # the replaced one
+    assert "in 25.00 points the filter changed the measured action" in result.format()

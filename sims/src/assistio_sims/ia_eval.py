@@ -76,7 +76,8 @@ def verdict(results: Sequence[PersonResult]) -> list[tuple[bool, str]]:
 def format_report(results: Sequence[PersonResult]) -> str:
     """One row per person, averages per severity and overall, then the verdict."""
     header = (f"{'severity':<9} {'seed':>4} {'std acc':>8} {'IA acc':>7} {'corr-conf':>9} "
-              f"{'wrong-conf':>10} {'(wrong-way)':>11} {'wrong-unc':>9} {'epochs':>6} "
+              f"{'wrong-conf':>10} {'(wrong-way)':>11} {'(changed)':>9} {'wrong-unc':>9} "
+              f"{'epochs':>6} "
               f"{'train s':>7}")  # fmt: skip
 
     def row(name: str, seed: str, group: Sequence[PersonResult]) -> str:
@@ -87,6 +88,7 @@ def format_report(results: Sequence[PersonResult]) -> str:
             f"{np.mean([x.correct_confident for x in e]):8.1f}% "
             f"{np.mean([x.wrong_confident for x in e]):9.2f}% "
             f"{np.mean([x.wrong_confident_wrong_way for x in e]):10.2f}% "
+            f"{np.mean([x.wrong_confident_changed for x in e]):8.2f}% "
             f"{np.mean([x.wrong_uncertain for x in e]):8.1f}% "
             f"{np.mean([r.epochs for r in group]):6.0f} "
             f"{np.mean([r.train_seconds for r in group]):7.0f}"
@@ -100,7 +102,9 @@ def format_report(results: Sequence[PersonResult]) -> str:
     lines.append(row("all", "mean", results))
     lines.append("(accuracies over every window of the test session; the confidence columns are")
     lines.append(" Table II's, averaged over the four prompted actions; '(wrong-way)' is the")
-    lines.append(" part of wrong-conf on hard pulses blown the wrong way, like the other action)")
+    lines.append(" part of wrong-conf on hard pulses blown the wrong way, like the other action;")
+    lines.append(" '(changed)' the part where the filter replaced the measured action by the wrong")
+    lines.append(" one: in the rest the robot got what the standard map would have sent)")
     for ok, text in verdict(results):
         lines.append(f"{'PASS' if ok else 'FAIL'}  {text}")
     return "\n".join(lines)

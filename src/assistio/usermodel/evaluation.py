@@ -127,6 +127,8 @@ class Evaluation:
     table: ConfidenceTable
     #: Table II counts of the windows of pulses blown the wrong way (`wrong_way`) alone.
     wrong_way: ConfidenceTable | None = None
+    #: Table II counts of the windows where the filter changed what reached the robot.
+    changed: ConfidenceTable | None = None
 
     @property
     def correct_confident(self) -> float:
@@ -143,11 +145,23 @@ class Evaluation:
     @property
     def wrong_confident_wrong_way(self) -> float:
         """The part of `wrong_confident` (percentage points) on wrong-way pulses."""
-        if self.wrong_way is None:
+        return self._wrong_confident_part(self.wrong_way)
+
+    @property
+    def wrong_confident_changed(self) -> float:
+        """The part of `wrong_confident` (percentage points) where the filter replaced the
+        measured action by the wrong one: the harm the paper's P guards against. The rest
+        is the model agreeing with a wrong measurement (or a guard keeping it), where the
+        robot gets what the standard map would have sent."""
+        return self._wrong_confident_part(self.changed)
+
+    def _wrong_confident_part(self, part: ConfidenceTable | None) -> float:
+        """Wrong-confident of the windows in `part`, as points of the mean over actions."""
+        if part is None:
             return float("nan")
         rows = self.table.counts.sum(axis=1)
         present = rows > 0
-        share = 100.0 * self.wrong_way.counts[:, 2] / np.maximum(rows, 1)
+        share = 100.0 * part.counts[:, 2] / np.maximum(rows, 1)
         return float(share[present].mean()) if present.any() else float("nan")
 
     def format(self) -> str:
@@ -158,7 +172,8 @@ class Evaluation:
             "model predictions on prompted windows (Table II, % of each action):",
             self.table.format(),
             f"of the mean wrong-confident, {self.wrong_confident_wrong_way:.2f} points are hard "
-            "pulses blown the wrong way (pressure on the other side)",
+            "pulses blown the wrong way (pressure on the other side), and in "
+            f"{self.wrong_confident_changed:.2f} points the filter changed the measured action",
         ])  # fmt: skip
 
 
@@ -248,6 +263,7 @@ def evaluate(model: UserModel, windows: Windows, epsilon: float | None = None) -
         replaced=float(ran.replaced.mean()) if len(windows) else float("nan"),
         table=table(prompted),
         wrong_way=table(prompted & wrong_way(windows)),
+        changed=table(prompted & (ran.executed != windows.measured)),
     )
 
 
