@@ -246,7 +246,7 @@ def test_training_is_deterministic(trained: tuple[object, object]) -> None:
 
 
 def test_trained_model_in_closed_loop(trained: tuple[object, object]) -> None:
-    """Fed its own executed actions, the IA map is no worse than the standard map."""
+    """Fed its own previous commands, the IA map is no worse than the standard map."""
     result = trained[0]
     test = result.test  # type: ignore[attr-defined]
     assert test.windows > 1000

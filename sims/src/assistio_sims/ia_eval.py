@@ -2,7 +2,7 @@
 
 Each simulated person (severity, seed) does the collection task twice; a model is trained
 on the first session and both maps are scored on the whole second one, with Algorithm 1
-fed its own executed actions (`usermodel.evaluation`). The table is the paper's Fig. 7
+fed its own previous commands (`usermodel.evaluation`). The table is the paper's Fig. 7
 and Table II per person; the verdict checks the paper's claims: the interface-aware map
 beats the standard map for every person, and on average wrong-confident <= 1 % and
 correct-confident >= 90 % (averaged over actions as in Table II, then over people).

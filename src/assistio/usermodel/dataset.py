@@ -293,7 +293,7 @@ def training_arrays(
 
     Without `previous`, a `measured_previous` share of the windows (seeded) carry the
     standard map's previous action and the rest the intended one. Neither is what the
-    filter feeds back, its own executed action, so closed-loop training passes that as
+    filter feeds back, its own previous command, so closed-loop training passes that as
     `previous` (one ACTIONS index per window, from `evaluation.closed_loop`).
 
     A `random_previous` share of them get a uniformly random previous action instead, so

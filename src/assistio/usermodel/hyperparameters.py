@@ -42,7 +42,7 @@ class TrainingConfig:
     validation: float = 0.15
     measured_previous: float = 0.5
     #: Closed-loop rounds after the first pass (DAgger): run Algorithm 1 with the model
-    #: over the training windows, add them with the previous action it executed, and train
+    #: over the training windows, add them with the previous action it commanded, and train
     #: on, because at run time the model is fed its own output, mistakes included.
     rounds: int = 1
     #: At most, per closed-loop round (early stopping as in the first pass); a round's

@@ -252,12 +252,12 @@ class _Engine:
 
 
 class Stream:
-    """Inference on a live 120 Hz stream: push each sample with the previous executed action.
+    """Inference on a live 120 Hz stream: push each sample with the previous command.
 
     Ten GRU runs are in flight, one per window start; each new sample advances all of them
     and completes the oldest. They were fed the previous action of the last push, so when
     it changes they are rebuilt from the stored samples (a full window's work, but only
-    when the executed action changes). Results are those of `UserModel.predict`.
+    when the previous command changes). Results are those of `UserModel.predict`.
     """
 
     def __init__(self, model: UserModel) -> None:

@@ -1,10 +1,10 @@
 """Train a user model from a collection (paper Table I); needs torch (`assistio[train]`).
 
-At run time the filter feeds the model its own previously executed action, so after a
-first pass on the intended and measured previous actions, closed-loop rounds (DAgger)
-run Algorithm 1 over the training windows and train on with the previous action it
-actually executed, mistakes included: a model that only ever saw a correct previous
-action copies it and locks onto its own errors.
+At run time the filter feeds the model its own previous command, so after a first pass
+on the intended and measured previous actions, closed-loop rounds (DAgger) run
+Algorithm 1 over the training windows and train on with the previous action it actually
+commanded, mistakes included: a model that only ever saw a correct previous action
+copies it and locks onto its own errors.
 
 Seeded and deterministic: the seed drives the split-independent parts (previous-action
 swaps, upsampling noise, weight init, batch order, dropout), torch runs deterministic
@@ -127,7 +127,7 @@ def _fit(
     """A first pass on intended/measured previous actions, then the closed-loop rounds.
 
     Each round adds the training windows with the previous action the current model
-    executed (the DAgger aggregate: earlier rounds stay, so the model does not forget
+    commanded (the DAgger aggregate: earlier rounds stay, so the model does not forget
     the states its earlier self got into) and validates in closed loop too, so early
     stopping judges the model as the filter will use it.
     """
