@@ -141,6 +141,10 @@ def test_the_cached_model_depends_on_the_training_settings_and_the_session(
     monkeypatch.setattr(ia_map_adl, "TrainingConfig", lambda: dataclasses.replace(
         defaults(), batch_size=defaults().batch_size * 2))  # fmt: skip
     assert a != model_path(tmp_path, "mild", 0, short, session)
+    monkeypatch.undo()
+    # So does a new revision of the training code.
+    monkeypatch.setattr(ia_map_adl, "TRAINING_REVISION", ia_map_adl.TRAINING_REVISION + 1)
+    assert a != model_path(tmp_path, "mild", 0, short, session)
 
 
 def _trial(condition: Condition, seed: int, outcome: str, time_s: float, collisions: int,

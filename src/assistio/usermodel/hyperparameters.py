@@ -8,6 +8,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+#: What training learns from a given configuration and collection; raised whenever the
+#: training code changes that (2: the closed-loop round feeds Algorithm 1's previous
+#: command, not the guarded output), so models cached by it (the ADL study) retrain.
+TRAINING_REVISION = 2
+
 
 @dataclass(frozen=True)
 class TrainingConfig:

@@ -50,7 +50,7 @@ from assistio.status import StatusLine
 from assistio.study import Study
 from assistio.usermodel import modelfile
 from assistio.usermodel.dataset import Collection
-from assistio.usermodel.hyperparameters import TrainingConfig
+from assistio.usermodel.hyperparameters import TRAINING_REVISION, TrainingConfig
 from assistio_sims import adl_run
 from assistio_sims.operators.sip_puff import Severity
 from assistio_sims.world import WorldSim
@@ -239,10 +239,10 @@ def model_path(
     out_dir: Path, severity: str, seed: int, options: IaMapAdlConfig, session: Collection
 ) -> Path:
     """The cached model of one user. Its name carries a digest of the whole training
-    configuration (defaults included, so a new default retrains) and of the session
-    itself, so a change to the simulated person (their signal or their labels) trains a
-    new model instead of reusing a stale one."""
-    settings = {"format": modelfile.VERSION,
+    configuration (defaults included, so a new default retrains), of the training code's
+    revision and of the session itself, so a change to the simulated person (their
+    signal or their labels) trains a new model instead of reusing a stale one."""
+    settings = {"format": modelfile.VERSION, "revision": TRAINING_REVISION,
                 "training": dataclasses.asdict(training_config(seed, options))}  # fmt: skip
     digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode())
     for array in (session.t, session.pressure, session.intended, session.prompt, session.phase):
