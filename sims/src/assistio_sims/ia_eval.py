@@ -77,8 +77,7 @@ def format_report(results: Sequence[PersonResult]) -> str:
     """One row per person, averages per severity and overall, then the verdict."""
     header = (f"{'severity':<9} {'seed':>4} {'std acc':>8} {'IA acc':>7} {'corr-conf':>9} "
               f"{'wrong-conf':>10} {'(wrong-way)':>11} {'(changed)':>9} {'wrong-unc':>9} "
-              f"{'epochs':>6} "
-              f"{'train s':>7}")  # fmt: skip
+              f"{'epochs':>6} {'train s':>7}")  # fmt: skip
 
     def row(name: str, seed: str, group: Sequence[PersonResult]) -> str:
         e = [r.evaluation for r in group]
