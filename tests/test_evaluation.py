@@ -147,6 +147,64 @@ def test_closed_loop_reports_the_fed_back_action() -> None:
     assert fed == ["null", "soft-sip", "soft-sip", "soft-sip", "hard-sip"]
 
 
+def _copies_hard_sip_context() -> object:
+    """A one-layer model that says hard-sip when told the previous action was hard-sip,
+    soft-sip otherwise, whatever the pressure: a model that copies its context."""
+    from assistio.usermodel import modelfile
+    from assistio.usermodel.dataset import OUTPUTS
+    from assistio.usermodel.runtime import UserModel
+
+    hidden = 4
+    tensors = {n: np.zeros(s, np.float32) for n, s in modelfile.expected_shapes(hidden, 1).items()}
+    tensors["gru.weight_ih_l0"][2 * hidden, 1 + A["hard-sip"]] = 5.0  # n gate <- context
+    tensors["head.weight"][OUTPUTS.index("hard-sip"), 0] = 20.0
+    tensors["head.bias"] = np.array([0.0, 12.0, 0.0, 0.0], np.float32)  # else: soft-sip
+    meta = modelfile.describe(hidden=hidden, layers=1, dropout=0.0, epsilon=0.1, training={})
+    return UserModel(modelfile.ModelFile(tensors, meta))
+
+
+def test_open_loop_scores_each_window_with_the_previous_action_it_is_given() -> None:
+    """The paper's protocol: each window alone with its intended previous action; fed its
+    own commands instead, the same model keeps the context it starts with."""
+    from assistio.usermodel.dataset import WINDOW, Windows
+    from assistio.usermodel.evaluation import closed_loop, open_loop
+
+    model = _copies_hard_sip_context()
+    # The hold of a hard sip, then a soft sip held: the pressure is past hard, then soft.
+    last = np.array([0.8, 0.8, 0.1, 0.1, 0.1], np.float32)
+    target = np.array([A["hard-sip"]] * 2 + [A["soft-sip"]] * 3, np.int8)
+    measured = np.array([A["hard-sip"]] * 2 + [A["soft-sip"]] * 3, np.int8)
+    previous = np.array([A["hard-sip"]] * 3 + [A["soft-sip"]] * 2)
+    windows = Windows(
+        pressure=np.repeat(last[:, None], WINDOW, axis=1), previous=previous.astype(np.int8),
+        previous_measured=previous.astype(np.int8), target=target, measured=measured,
+        end=np.arange(20, 25),
+    )  # fmt: skip
+    ran = open_loop(model, windows, windows.previous)
+    names = [ACTIONS[a] for a in ran.inferred]
+    assert names == ["hard-sip"] * 3 + ["soft-sip"] * 2
+    assert ran.entropy.max() < 0.1  # sure of all of them
+    # The switch guard holds in open loop too: hard-sip on soft pressure is not executed.
+    assert [ACTIONS[a] for a in ran.executed] == ["hard-sip"] * 2 + ["soft-sip"] * 3
+    assert ACTIONS[ran.commanded[2]] == "hard-sip"
+    # Fed back, the hard-sip context it commands sticks for good.
+    fed = closed_loop(model, windows)[0]
+    assert [ACTIONS[a] for a in fed.inferred] == ["hard-sip"] * 5
+
+    paper = evaluate(model, windows, previous=windows.previous)
+    deployed = evaluate(model, windows)
+    assert paper.open_loop and not deployed.open_loop
+    assert "open loop, the paper's test protocol" in paper.format()
+    assert "fed its own commands" in deployed.format()
+    # Means over hard-sip (2 windows) and soft-sip (3): one soft-sip window is wrong and
+    # confident in open loop (its context is the hard sip), all three fed back.
+    assert paper.correct_confident == pytest.approx((100 + 200 / 3) / 2)
+    assert paper.wrong_confident == pytest.approx((0 + 100 / 3) / 2)
+    assert deployed.wrong_confident == pytest.approx(50.0)
+    with pytest.raises(ValueError):
+        open_loop(model, windows, np.zeros(3, np.int64))
+
+
 def test_the_plot_is_a_png_with_a_bar_pair_per_user(tmp_path: Path) -> None:
     path = plot([("mild-0", 0.8, 0.95), ("severe-0", 0.6, 0.9)], tmp_path / "fig7.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
@@ -213,6 +271,9 @@ def test_the_evaluate_command_prints_table_ii_and_writes_the_plot(
     assert "standard map" in out and "interface-aware map" in out and "every window" in out
     assert all(a in out for a in OUTPUTS) and "wrong-confident" in out
     assert png.read_bytes()[:4] == b"\x89PNG"
+    assert "fed its own commands" in out
+    paper = run(str(model), str(second), "--whole", "--paper-protocol")
+    assert paper.returncode == 0 and "the paper's test protocol" in paper.stdout
     tail = run(str(model), str(first))
     assert tail.returncode == 0 and "last 20 %" in tail.stdout
     wrong = run(str(second), str(first))  # a collection is not a model
@@ -234,6 +295,27 @@ def test_ia_eval_quick_prints_the_per_user_table() -> None:
     assert "  mild seed 0: std" in out and "  mild seed 1: std" in out and "trained in" in out
     rows = [line.split()[:2] for line in out.splitlines() if line.startswith("mild ")]
     assert rows[:2] == [["mild", "0"], ["mild", "1"]] and rows[2] == ["mild", "mean"]
+
+
+@pytest.mark.slow
+def test_ia_eval_paper_protocol_reports_the_same_models_fed_back() -> None:
+    """Trained and scored the paper's way, each user also gets the deployed evaluation."""
+    pytest.importorskip("torch")
+    from assistio_sims import ia_eval
+
+    settings = ia_eval.QUICK_SETTINGS
+    model = {**ia_eval.QUICK_MODEL, "epochs": 1}
+    result = ia_eval.evaluate_person("mild", 0, settings, model, "paper")
+    assert result.evaluation.open_loop and result.deployed is not None
+    assert not result.deployed.open_loop
+    assert result.deployed.standard == result.evaluation.standard  # the same test windows
+    report = ia_eval.format_report([result])
+    assert "paper protocol" in report and "fed their own commands" in report
+    assert report.count("PASS") + report.count("FAIL") == 3
+    plain = ia_eval.evaluate_person("mild", 0, settings, model)
+    assert plain.deployed is None and "fed their own commands" not in ia_eval.format_report([plain])
+    with pytest.raises(ValueError, match="unknown protocol"):
+        ia_eval.evaluate_person("mild", 0, settings, model, "leaky")
 
 
 def test_wrong_confident_is_split_into_wrong_way_and_changed() -> None:

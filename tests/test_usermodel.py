@@ -207,6 +207,23 @@ def test_previous_action_given_or_randomised(short: Collection) -> None:
     np.testing.assert_array_equal(again.x, mixed.x)
 
 
+def test_the_papers_training_feeds_the_intended_previous_action_only(short: Collection) -> None:
+    """`TrainingConfig.as_in_paper`: Table I, every window with its intended previous
+    action, no closed-loop round, no intended-null windows; changes still apply."""
+    from assistio.usermodel.training import first_pass_arrays, split
+
+    paper = TrainingConfig.as_in_paper(seed=4)
+    assert (paper.seed, paper.rounds, paper.null_windows) == (4, 0, False)
+    assert (paper.hidden, paper.layers, paper.lr, paper.beta) == (60, 3, 1e-4, 2.0)
+    fit = split(short, paper)[0]
+    arrays = first_pass_arrays(fit, paper)
+    prompted = fit.non_null()
+    assert (arrays.y >= 0).all()  # no NO_OUTPUT targets
+    # The unbalanced head of the set is the prompted windows, each with its intended action.
+    head = arrays.x[: len(prompted), 0, 1:].argmax(axis=1)
+    np.testing.assert_array_equal(head, prompted.previous)
+
+
 # -- loss ------------------------------------------------------------------------
 
 

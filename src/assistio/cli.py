@@ -308,7 +308,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     windows = held_out(build_windows(load_collection(args.data)), whole=args.whole)
     if len(windows) == 0:
         raise ConfigurationError(f"{args.data}: no collection-phase samples to evaluate on")
-    result = evaluate(model, windows, args.epsilon)
+    previous = windows.previous if args.paper_protocol else None
+    result = evaluate(model, windows, args.epsilon, previous=previous)
     part = "every window" if args.whole else "the last 20 % by time"
     print(f"{args.data} ({part}) with {args.model} (epsilon {args.epsilon or model.epsilon:g})")
     print(result.format())
@@ -382,6 +383,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--whole", action="store_true",
                    help="every window (DATA is another session), not the last 20 %%")  # fmt: skip
     p.add_argument("--epsilon", type=float, help="confidence threshold (default: the model's)")
+    p.add_argument("--paper-protocol", action="store_true",
+                   help="score each window alone with its intended previous action, as the "
+                   "paper did; optimistic: a model that copies that action passes")  # fmt: skip
     p.add_argument("--plot", metavar="PNG", help="write the accuracy plot (Fig. 7)")
     p.set_defaults(func=cmd_evaluate)
 

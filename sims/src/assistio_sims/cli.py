@@ -119,6 +119,10 @@ def add_ia_eval(subparsers: Subparsers) -> None:
                         help="short sessions and a tiny model: checks the plumbing, not the claims")
     parser.add_argument("--plot", metavar="PNG", help="write the accuracy plot (Fig. 7)")
     parser.add_argument("--check", action="store_true", help="exit 1 if a criterion fails")
+    parser.add_argument("--protocol", choices=["deployment", "paper"], default="deployment",
+                        help="deployment: Algorithm 1 fed its own commands (default); paper: "
+                        "trained and scored as the paper did, with the intended previous "
+                        "action, and also run fed back")  # fmt: skip
     parser.set_defaults(run=run_ia_eval)
 
 
@@ -126,7 +130,8 @@ def run_ia_eval(args: argparse.Namespace) -> int:
     from assistio_sims import ia_eval
 
     return ia_eval.main(args.severity, args.seeds, epochs=args.epochs, quick=args.quick,
-                        jobs=args.jobs, plot_path=args.plot, check=args.check)  # fmt: skip
+                        jobs=args.jobs, plot_path=args.plot, check=args.check,
+                        protocol=args.protocol)  # fmt: skip
 
 
 def add_adl(subparsers: Subparsers) -> None:

@@ -7,6 +7,11 @@ and Table II per person; the verdict checks the paper's claims: the interface-aw
 beats the standard map for every person, and on average wrong-confident <= 1 % and
 correct-confident >= 90 % (averaged over actions as in Table II, then over people).
 
+With `protocol="paper"` the models are trained and Table II is scored as the paper did
+(`TrainingConfig.as_in_paper`, each test window given its intended previous action), and
+the same models are also run fed their own commands, so the report shows both: the
+paper's numbers, and what its model would do as deployed.
+
 People are independent, so `jobs` > 1 trains several at once. Each trains on one thread,
 the default model's setting (`TrainingConfig.threads`: more threads only spin against
 each other on a busy machine).
@@ -30,6 +35,8 @@ from assistio.usermodel.evaluation import Evaluation, evaluate, plot
 from assistio_sims.operators.collection_user import simulated_session
 
 SEVERITIES = ("mild", "moderate", "severe")
+#: How models are trained and scored: ours (fed back, as deployed) or the paper's.
+PROTOCOLS = ("deployment", "paper")
 WRONG_CONFIDENT_MAX = 1.0  # %
 CORRECT_CONFIDENT_MIN = 90.0  # %
 #: --quick: a short session and a small, briefly trained model; checks the plumbing only.
@@ -44,20 +51,30 @@ class PersonResult:
     evaluation: Evaluation
     epochs: int
     train_seconds: float
+    #: The same model fed its own commands, where `evaluation` is the paper's protocol.
+    deployed: Evaluation | None = None
 
 
 def evaluate_person(severity: str, seed: int, settings: TaskSettings,
-                    model: dict[str, float | int]) -> PersonResult:  # fmt: skip
-    """Train on session 0 of this person, evaluate on session 1."""
+                    model: dict[str, float | int],
+                    protocol: str = "deployment") -> PersonResult:  # fmt: skip
+    """Train on session 0 of this person, evaluate on session 1 (see `PROTOCOLS`)."""
     from assistio.usermodel.runtime import UserModel
     from assistio.usermodel.training import TrainingConfig, train
 
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {protocol!r} (known: {', '.join(PROTOCOLS)})")
+    paper = protocol == "paper"
     training = simulated_session(severity, seed, 0, settings)
     testing = simulated_session(severity, seed, 1, settings)
-    config = dataclasses.replace(TrainingConfig(), holdout=0.0, seed=seed, **model)
-    result = train(training, config)
-    evaluation = evaluate(UserModel(result.model), build_windows(testing))
-    return PersonResult(severity, seed, evaluation, result.epochs, result.seconds)
+    base = TrainingConfig.as_in_paper() if paper else TrainingConfig()
+    result = train(training, dataclasses.replace(base, holdout=0.0, seed=seed, **model))
+    user_model, windows = UserModel(result.model), build_windows(testing)
+    deployed = evaluate(user_model, windows)
+    if not paper:
+        return PersonResult(severity, seed, deployed, result.epochs, result.seconds)
+    evaluation = evaluate(user_model, windows, previous=windows.previous)
+    return PersonResult(severity, seed, evaluation, result.epochs, result.seconds, deployed)
 
 
 def verdict(results: Sequence[PersonResult]) -> list[tuple[bool, str]]:
@@ -104,19 +121,47 @@ def format_report(results: Sequence[PersonResult]) -> str:
     lines.append(" part of wrong-conf on hard pulses blown the wrong way, like the other action;")
     lines.append(" '(changed)' the part where the filter replaced the measured action by the wrong")
     lines.append(" one: in the rest the robot got what the standard map would have sent)")
+    deployed = [r for r in results if r.deployed is not None]
+    if deployed:
+        lines.append("(paper protocol: trained and scored as the paper did, each test window "
+                     "given its intended previous action)")  # fmt: skip
     for ok, text in verdict(results):
         lines.append(f"{'PASS' if ok else 'FAIL'}  {text}")
+    if deployed:
+        lines += ["", "the same models fed their own commands, as the filter runs them:"]
+        lines += _deployed_summary(deployed)
     return "\n".join(lines)
+
+
+def _deployed_summary(results: Sequence[PersonResult]) -> list[str]:
+    """Per severity: both maps' accuracy and Table II of the models fed back their commands."""
+    lines = [f"{'severity':<9} {'std acc':>8} {'IA acc':>7} {'IA>std':>7} {'corr-conf':>9} "
+             f"{'wrong-conf':>10}"]  # fmt: skip
+    groups = {s: [r for r in results if r.severity == s] for s in dict.fromkeys(
+        r.severity for r in results)}  # fmt: skip
+    for name, group in [*groups.items(), ("all", list(results))]:
+        e = [r.deployed for r in group if r.deployed is not None]
+        better = sum(x.interface_aware > x.standard for x in e)
+        lines.append(
+            f"{name:<9} {100 * np.mean([x.standard for x in e]):7.1f}% "
+            f"{100 * np.mean([x.interface_aware for x in e]):6.1f}% {better:>3}/{len(e):<3} "
+            f"{np.mean([x.correct_confident for x in e]):8.1f}% "
+            f"{np.mean([x.wrong_confident for x in e]):9.2f}%"
+        )
+    return lines
 
 
 def main(severities: Sequence[str] = SEVERITIES, seeds: int | Sequence[int] = 5, *,
          epochs: int | None = None,
          quick: bool = False, jobs: int = 1, plot_path: str | Path | None = None,
-         check: bool = False) -> int:  # fmt: skip
+         check: bool = False, protocol: str = "deployment") -> int:  # fmt: skip
     """Run the study and print the report; with `check`, exit 1 unless every criterion holds.
 
-    `seeds` is how many people per severity (seeds 0..n-1), or which seeds.
+    `seeds` is how many people per severity (seeds 0..n-1), or which seeds; `protocol`
+    one of `PROTOCOLS`.
     """
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {protocol!r} (known: {', '.join(PROTOCOLS)})")
     settings = QUICK_SETTINGS if quick else TaskSettings(familiarisation_s=30.0)
     model: dict[str, float | int] = dict(QUICK_MODEL) if quick else {}
     if epochs is not None:
@@ -126,14 +171,16 @@ def main(severities: Sequence[str] = SEVERITIES, seeds: int | Sequence[int] = 5,
     started = time.perf_counter()
     print(f"ia-eval: {len(people)} simulated users ({', '.join(severities)} x seeds "
           f"{', '.join(map(str, chosen))}), "
-          f"train on session 0, test on session 1{' (quick mode)' if quick else ''}",
+          f"train on session 0, test on session 1{' (quick mode)' if quick else ''}"
+          f"{', the paper protocol' if protocol == 'paper' else ''}",
           flush=True)  # fmt: skip
     with ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else nullcontext() as pool:
         if pool is None:
-            done: Iterable[PersonResult] = (evaluate_person(s, seed, settings, model)
+            done: Iterable[PersonResult] = (evaluate_person(s, seed, settings, model, protocol)
                                             for s, seed in people)  # fmt: skip
         else:
-            futures = [pool.submit(evaluate_person, s, seed, settings, model) for s, seed in people]
+            futures = [pool.submit(evaluate_person, s, seed, settings, model, protocol)
+                       for s, seed in people]  # fmt: skip
             done = (f.result() for f in as_completed(futures))
         results = []
         for result in done:

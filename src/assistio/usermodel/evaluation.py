@@ -12,6 +12,13 @@ correct/wrong × confident (H < ε)/uncertain, per action; `plot` draws Fig. 7.
 Algorithm 1 depends on its own past only through the previous action, one of five, so
 the model runs once per possible previous action over all windows (batched) and the
 sequential part only picks among those decisions.
+
+`open_loop` is the paper's test protocol instead (III-D: the test windows carry the
+intended previous action; only "at deployment time" is the executed one used): each
+window alone, given its previous action. With the intended one it measures how well a
+model copies the context it is handed, which a model trained only on that context does
+almost perfectly and then, fed its own commands, locks onto its own mistakes: kept to
+reproduce the paper's Table II, not to judge a model for deployment.
 """
 
 from __future__ import annotations
@@ -125,6 +132,8 @@ class Evaluation:
     interface_aware: float
     replaced: float  # share of windows where the model decided (H < ε, measured not null)
     table: ConfidenceTable
+    #: Each window scored alone with a given previous action (`open_loop`), not fed back.
+    open_loop: bool = False
     #: Table II counts of the windows of pulses blown the wrong way (`wrong_way`) alone.
     wrong_way: ConfidenceTable | None = None
     #: Table II counts of the windows where the filter changed what reached the robot.
@@ -165,8 +174,10 @@ class Evaluation:
         return float(share[present].mean()) if present.any() else float("nan")
 
     def format(self) -> str:
+        how = ("each window alone with the given previous action (open loop, the paper's "
+               "test protocol)" if self.open_loop else "Algorithm 1 fed its own commands")
         return "\n".join([
-            f"held-out windows {self.windows}: mapping accuracy standard map "
+            f"held-out windows {self.windows} ({how}): mapping accuracy standard map "
             f"{100 * self.standard:.1f} %, interface-aware map {100 * self.interface_aware:.1f} %"
             f" (the model decided {100 * self.replaced:.1f} % of them)",
             "model predictions on prompted windows (Table II, % of each action):",
@@ -193,13 +204,8 @@ def closed_loop(model: UserModel, windows: Windows, epsilon: float | None = None
     (the filter's default), a mode switch needs the breath past soft on its side.
     """
     epsilon = model.epsilon if epsilon is None else epsilon
-    last = windows.pressure[:, -1]
-    keep_null = model.keeps_null(last)
-    side = model.switch_side(last) if switch_past_soft else None
-    decisions = [
-        assist(model.predict(windows.pressure, p), windows.measured, epsilon, keep_null, side)
-        for p in range(len(ACTIONS))
-    ]
+    decisions = [_decide(model, windows, np.full(len(windows), p), epsilon, switch_past_soft)
+                 for p in range(len(ACTIONS))]  # fmt: skip
     restart = np.ones(len(windows), bool)
     restart[1:] = np.diff(windows.end) != 1  # a break or the edge of the split
     ran = run_sequence(decisions, restart, windows.previous_measured)
@@ -207,6 +213,33 @@ def closed_loop(model: UserModel, windows: Windows, epsilon: float | None = None
     previous[1:] = ran.commanded[:-1]
     previous[restart] = windows.previous_measured[restart]
     return ran, previous
+
+
+def open_loop(
+    model: UserModel,
+    windows: Windows,
+    previous: npt.ArrayLike,
+    epsilon: float | None = None,
+    *,
+    switch_past_soft: bool = True,
+) -> Decision:
+    """Algorithm 1 on each window alone, given its previous action (ACTIONS indices).
+
+    With `windows.previous`, the intended previous action, this is the paper's test
+    protocol; the filter's rules apply as in `closed_loop`.
+    """
+    epsilon = model.epsilon if epsilon is None else epsilon
+    previous = np.broadcast_to(np.asarray(previous, np.int64), (len(windows),))
+    return _decide(model, windows, previous, epsilon, switch_past_soft)
+
+
+def _decide(model: UserModel, windows: Windows, previous: Ints, epsilon: float,
+            switch_past_soft: bool) -> Decision:  # fmt: skip
+    """`runtime.assist` on every window with these previous actions."""
+    last = windows.pressure[:, -1]
+    side = model.switch_side(last) if switch_past_soft else None
+    probabilities = model.predict(windows.pressure, previous)
+    return assist(probabilities, windows.measured, epsilon, model.keeps_null(last), side)
 
 
 @dataclass(frozen=True)
@@ -245,10 +278,16 @@ def score(model: UserModel, windows: Windows, epsilon: float | None = None) -> S
     )
 
 
-def evaluate(model: UserModel, windows: Windows, epsilon: float | None = None) -> Evaluation:
-    """Score the standard map and Algorithm 1 (fed its previous command) on `windows`."""
+def evaluate(model: UserModel, windows: Windows, epsilon: float | None = None, *,
+             previous: npt.ArrayLike | None = None) -> Evaluation:  # fmt: skip
+    """Score the standard map and Algorithm 1 on `windows`: fed its own previous commands
+    (as deployed), or with `previous` each window alone given that previous action
+    (`open_loop`; `windows.previous` is the paper's protocol)."""
     epsilon = model.epsilon if epsilon is None else epsilon
-    ran, _ = closed_loop(model, windows, epsilon)
+    if previous is None:
+        ran, _ = closed_loop(model, windows, epsilon)
+    else:
+        ran = open_loop(model, windows, previous, epsilon)
     target = windows.target.astype(np.int64)
     prompted = TO_OUTPUT[target] >= 0
 
@@ -264,6 +303,7 @@ def evaluate(model: UserModel, windows: Windows, epsilon: float | None = None) -
         table=table(prompted),
         wrong_way=table(prompted & wrong_way(windows)),
         changed=table(prompted & (ran.executed != windows.measured)),
+        open_loop=previous is not None,
     )
 
 

@@ -6,7 +6,9 @@ should need torch installed.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 #: What training learns from a given configuration and collection; raised whenever the
 #: training code changes that (2: the closed-loop round feeds Algorithm 1's previous
@@ -63,3 +65,16 @@ class TrainingConfig:
     #: A GRU this small gains little from more threads, and on a busy machine extra
     #: threads spin against each other (10x slower on 2 loaded cores); one is also fixed.
     threads: int = 1
+
+    @classmethod
+    def as_in_paper(cls, **changes: Any) -> TrainingConfig:
+        """The paper's training (III-D): the intended previous action on every window, no
+        closed-loop round, no intended-null windows; the same architecture and Table I.
+
+        Its model learns to copy the previous action it is handed. Scored the paper's way
+        (`evaluation.open_loop` with the intended previous action) it reproduces Table II;
+        fed its own commands, as the filter does, it keeps its first mistake
+        (docs/results/ia-eval-paper.txt). Kept for that comparison, not for deployment.
+        """
+        paper = cls(measured_previous=0.0, random_previous=0.0, rounds=0, null_windows=False)
+        return dataclasses.replace(paper, **changes)
