@@ -292,6 +292,7 @@ def test_ia_eval_quick_prints_the_per_user_table() -> None:
     out = result.stdout
     assert "std acc" in out and "IA acc" in out and "wrong-conf" in out and "(changed)" in out
     assert out.count("PASS") + out.count("FAIL") == 3 and "all       mean" in out
+    assert "paper (Table II, 8 participants" in out and "corr-conf 98.9%" in out
     assert "  mild seed 0: std" in out and "  mild seed 1: std" in out and "trained in" in out
     rows = [line.split()[:2] for line in out.splitlines() if line.startswith("mild ")]
     assert rows[:2] == [["mild", "0"], ["mild", "1"]] and rows[2] == ["mild", "mean"]

@@ -37,6 +37,14 @@ from assistio_sims.operators.collection_user import simulated_session
 SEVERITIES = ("mild", "moderate", "severe")
 #: How models are trained and scored: ours (fed back, as deployed) or the paper's.
 PROTOCOLS = ("deployment", "paper")
+#: The paper's Table II (8 participants, % of each action's predictions): correct-
+#: confident, correct-uncertain, wrong-confident, wrong-uncertain, per action.
+PAPER_TABLE_II = {
+    "hard-puff": (98.1, 0.0, 0.0, 1.9),
+    "soft-puff": (99.8, 0.1, 0.0, 0.1),
+    "soft-sip": (99.8, 0.1, 0.0, 0.1),
+    "hard-sip": (97.8, 0.0, 0.0, 2.2),
+}
 WRONG_CONFIDENT_MAX = 1.0  # %
 CORRECT_CONFIDENT_MIN = 90.0  # %
 #: --quick: a short session and a small, briefly trained model; checks the plumbing only.
@@ -121,6 +129,9 @@ def format_report(results: Sequence[PersonResult]) -> str:
     lines.append(" part of wrong-conf on hard pulses blown the wrong way, like the other action;")
     lines.append(" '(changed)' the part where the filter replaced the measured action by the wrong")
     lines.append(" one: in the rest the robot got what the standard map would have sent)")
+    cc, _, wc, wu = np.mean(list(PAPER_TABLE_II.values()), axis=0)
+    lines.append(f"paper (Table II, 8 participants, scored with the intended previous action): "
+                 f"corr-conf {cc:.1f}%, wrong-conf {wc:.2f}%, wrong-unc {wu:.1f}%")  # fmt: skip
     deployed = [r for r in results if r.deployed is not None]
     if deployed:
         lines.append("(paper protocol: trained and scored as the paper did, each test window "
