@@ -70,8 +70,7 @@ def evaluate_person(severity: str, seed: int, settings: TaskSettings,
     from assistio.usermodel.runtime import UserModel
     from assistio.usermodel.training import TrainingConfig, train
 
-    if protocol not in PROTOCOLS:
-        raise ValueError(f"unknown protocol {protocol!r} (known: {', '.join(PROTOCOLS)})")
+    _check_protocol(protocol)
     paper = protocol == "paper"
     training = simulated_session(severity, seed, 0, settings)
     testing = simulated_session(severity, seed, 1, settings)
@@ -83,6 +82,11 @@ def evaluate_person(severity: str, seed: int, settings: TaskSettings,
         return PersonResult(severity, seed, deployed, result.epochs, result.seconds)
     evaluation = evaluate(user_model, windows, previous=windows.previous)
     return PersonResult(severity, seed, evaluation, result.epochs, result.seconds, deployed)
+
+
+def _check_protocol(protocol: str) -> None:
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {protocol!r} (known: {', '.join(PROTOCOLS)})")
 
 
 def verdict(results: Sequence[PersonResult]) -> list[tuple[bool, str]]:
@@ -171,8 +175,7 @@ def main(severities: Sequence[str] = SEVERITIES, seeds: int | Sequence[int] = 5,
     `seeds` is how many people per severity (seeds 0..n-1), or which seeds; `protocol`
     one of `PROTOCOLS`.
     """
-    if protocol not in PROTOCOLS:
-        raise ValueError(f"unknown protocol {protocol!r} (known: {', '.join(PROTOCOLS)})")
+    _check_protocol(protocol)
     settings = QUICK_SETTINGS if quick else TaskSettings(familiarisation_s=30.0)
     model: dict[str, float | int] = dict(QUICK_MODEL) if quick else {}
     if epochs is not None:
