@@ -24,7 +24,7 @@ from assistio.usermodel.evaluation import (
     plot,
     run_sequence,
 )
-from assistio.usermodel.runtime import assist
+from assistio.usermodel.runtime import UserModel, assist
 
 A = {name: i for i, name in enumerate(ACTIONS)}
 EPS = 0.1
@@ -118,18 +118,38 @@ def test_a_confident_mistake_locks_in_and_a_measured_null_is_kept() -> None:
     np.testing.assert_array_equal(table.counts[soft], [1, 0, 0, 0])
 
 
-def test_closed_loop_reports_the_fed_back_action() -> None:
-    """`closed_loop` gives each window the action commanded before it, as the filter does."""
-    from assistio.usermodel import modelfile
-    from assistio.usermodel.dataset import WINDOW, Windows
-    from assistio.usermodel.evaluation import closed_loop
-    from assistio.usermodel.runtime import UserModel
+HIDDEN = 4  # of the hand-made one-layer models below
 
-    shapes = modelfile.expected_shapes(4, 1)
+
+def _hand_made(edits: dict[str, tuple[tuple[int, int], float]] | None = None) -> UserModel:
+    """A one-layer user model with zero weights, a soft-sip bias and these entries set:
+    sure of soft-sip whatever it is shown, unless `edits` make it otherwise."""
+    from assistio.usermodel import modelfile
+
+    shapes = modelfile.expected_shapes(HIDDEN, 1)
     tensors = {name: np.zeros(shape, np.float32) for name, shape in shapes.items()}
     tensors["head.bias"] = np.array([0.0, 12.0, 0.0, 0.0], np.float32)  # sure: soft-sip
-    meta = modelfile.describe(hidden=4, layers=1, dropout=0.0, epsilon=0.1, training={})
-    model = UserModel(modelfile.ModelFile(tensors, meta))
+    for name, (index, value) in (edits or {}).items():
+        tensors[name][index] = value
+    meta = modelfile.describe(hidden=HIDDEN, layers=1, dropout=0.0, epsilon=0.1, training={})
+    return UserModel(modelfile.ModelFile(tensors, meta))
+
+
+def _copies_hard_sip_context() -> UserModel:
+    """Says hard-sip when told the previous action was hard-sip, soft-sip otherwise,
+    whatever the pressure: a model that copies its context."""
+    return _hand_made({
+        "gru.weight_ih_l0": ((2 * HIDDEN, 1 + A["hard-sip"]), 5.0),  # n gate <- context
+        "head.weight": ((OUTPUTS.index("hard-sip"), 0), 20.0),
+    })  # fmt: skip
+
+
+def test_closed_loop_reports_the_fed_back_action() -> None:
+    """`closed_loop` gives each window the action commanded before it, as the filter does."""
+    from assistio.usermodel.dataset import WINDOW, Windows
+    from assistio.usermodel.evaluation import closed_loop
+
+    model = _hand_made()
     last = np.array([0.1, 0.4, 0.0, 0.0, -0.1], np.float32)  # soft, dead band, rest x2, soft
     measured = np.array([A["soft-sip"], A["null"], A["null"], A["null"], A["soft-puff"]], np.int8)
     windows = Windows(
@@ -145,22 +165,6 @@ def test_closed_loop_reports_the_fed_back_action() -> None:
     assert executed == ["soft-sip", "soft-sip", "null", "null", "soft-sip"]
     assert [ACTIONS[a] for a in ran.commanded] == ["soft-sip"] * 5
     assert fed == ["null", "soft-sip", "soft-sip", "soft-sip", "hard-sip"]
-
-
-def _copies_hard_sip_context() -> object:
-    """A one-layer model that says hard-sip when told the previous action was hard-sip,
-    soft-sip otherwise, whatever the pressure: a model that copies its context."""
-    from assistio.usermodel import modelfile
-    from assistio.usermodel.dataset import OUTPUTS
-    from assistio.usermodel.runtime import UserModel
-
-    hidden = 4
-    tensors = {n: np.zeros(s, np.float32) for n, s in modelfile.expected_shapes(hidden, 1).items()}
-    tensors["gru.weight_ih_l0"][2 * hidden, 1 + A["hard-sip"]] = 5.0  # n gate <- context
-    tensors["head.weight"][OUTPUTS.index("hard-sip"), 0] = 20.0
-    tensors["head.bias"] = np.array([0.0, 12.0, 0.0, 0.0], np.float32)  # else: soft-sip
-    meta = modelfile.describe(hidden=hidden, layers=1, dropout=0.0, epsilon=0.1, training={})
-    return UserModel(modelfile.ModelFile(tensors, meta))
 
 
 def test_open_loop_scores_each_window_with_the_previous_action_it_is_given() -> None:
@@ -322,16 +326,10 @@ def test_ia_eval_paper_protocol_reports_the_same_models_fed_back() -> None:
 def test_wrong_confident_is_split_into_wrong_way_and_changed() -> None:
     """Of Table II's wrong-confident, the diagnostics say how much was a wrong-way pulse
     and how much the filter actually replaced (the rest the standard map got wrong too)."""
-    from assistio.usermodel import modelfile
     from assistio.usermodel.dataset import WINDOW, Windows
     from assistio.usermodel.evaluation import closed_loop, evaluate
-    from assistio.usermodel.runtime import UserModel
 
-    shapes = modelfile.expected_shapes(4, 1)
-    tensors = {name: np.zeros(shape, np.float32) for name, shape in shapes.items()}
-    tensors["head.bias"] = np.array([0.0, 12.0, 0.0, 0.0], np.float32)  # sure: soft-sip
-    meta = modelfile.describe(hidden=4, layers=1, dropout=0.0, epsilon=0.1, training={})
-    model = UserModel(modelfile.ModelFile(tensors, meta))
+    model = _hand_made()
     # A hard sip read as soft-sip (agreed with), one blown the wrong way (replaced), and a
     # soft puff lapsing to rest (the null is kept): all three wrong and confident.
     last = np.array([0.1, -0.1, 0.0], np.float32)
