@@ -16,18 +16,27 @@ The rules a participating thread must keep: wait only through this module (never
 `time.sleep`, a bare `threading.Event` or socket I/O), and never wait while holding a
 lock another participant needs. Devices that talk to real sockets or hardware cannot
 keep them; they say so with `runs_on_simulated_clock()` and the runner refuses them.
+
+If every participant waits with no deadline, nothing on the clock can wake them. A
+thread outside the clock may still set what one of them waits for, so the clock allows
+it `deadlock_after` seconds of wall time; after that it raises `ClockDeadlock`, naming
+each participant and where it waits, in the thread that called `use()`.
 """
 
 from __future__ import annotations
 
 import heapq
 import itertools
+import sys
 import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any, Protocol
+
+from assistio.errors import ClockDeadlock
 
 __all__ = [
     "Clock",
@@ -103,14 +112,36 @@ class RealClock:
 class _Participant:
     """One thread's turn-taking state under a simulated clock."""
 
-    __slots__ = ("go", "name", "notified", "token", "waiting_on")
+    __slots__ = ("error", "go", "name", "notified", "thread", "token", "waiting_on")
 
-    def __init__(self, name: str) -> None:
-        self.name = name
+    def __init__(self, thread: threading.Thread) -> None:
+        self.thread = thread
+        self.name = thread.name
         self.go = threading.Event()
         self.token = 0  # bumped whenever the participant is woken: stale timers are skipped
         self.waiting_on: object | None = None
         self.notified = False
+        self.error: BaseException | None = None  # raised from its wait when it next runs
+
+    def describe(self) -> str:
+        """Who waits for what, and where: one clause of a deadlock report."""
+        waitable = self.waiting_on
+        what = getattr(waitable, "description", None) or type(waitable).__name__
+        return f"{self.name!r} waits for {what} ({_wait_site(self.thread)})"
+
+
+def _wait_site(thread: threading.Thread) -> str:
+    """The caller's line of the clock call `thread` is blocked in (a deadlock report)."""
+    frame = sys._current_frames().get(thread.ident or -1)
+    seen_clock = False
+    while frame is not None:
+        in_clock = frame.f_code.co_filename == __file__
+        if seen_clock and not in_clock:
+            code = frame.f_code
+            return f"{Path(code.co_filename).name}:{frame.f_lineno} in {code.co_name}"
+        seen_clock = seen_clock or in_clock
+        frame = frame.f_back
+    return "location unknown"
 
 
 class SimulatedClock:
@@ -122,9 +153,14 @@ class SimulatedClock:
     served), or else advances time to the earliest deadline (ties in the order they
     were set). Threads that are not participants (a log writer, say) run freely in
     real time but may not wait on this clock.
+
+    When all participants wait with no deadline and `deadlock_after` seconds of wall
+    time pass without a notification, the `use()` thread is woken with `ClockDeadlock`.
     """
 
-    def __init__(self, start: float = 0.0) -> None:
+    def __init__(self, start: float = 0.0, *, deadlock_after: float = 0.5) -> None:
+        if not deadlock_after > 0.0:
+            raise ValueError(f"deadlock_after must be positive, got {deadlock_after}")
         self._lock = threading.Lock()
         self._now = float(start)
         self._seq = itertools.count()
@@ -133,8 +169,15 @@ class SimulatedClock:
         self._timers: list[tuple[float, int, int, _Participant]] = []
         self._waiters: dict[int, list[_Participant]] = {}
         self._holder: _Participant | None = None
+        self._owner: _Participant | None = None
         self._closed = False
         self.handoffs = 0
+        # Deadlock watch: a stall is every participant parked with no deadline.
+        self._deadlock_after = deadlock_after
+        self._stalls = itertools.count()
+        self._stall: int | None = None
+        self._stall_changed = threading.Condition(self._lock)
+        self._watchdog: threading.Thread | None = None
 
     # Time -------------------------------------------------------------------------------
     def now(self) -> float:
@@ -187,7 +230,7 @@ class SimulatedClock:
     # Participants -----------------------------------------------------------------------
     def register(self, thread: threading.Thread) -> None:
         with self._lock:
-            participant = _Participant(thread.name)
+            participant = _Participant(thread)
             self._participants[thread] = participant
             self._ready.append(participant)
             if self._holder is None:
@@ -216,14 +259,15 @@ class SimulatedClock:
         with self._lock:
             if self._holder is not None or self._participants:
                 raise RuntimeError("a simulated clock can be attached to one thread only")
-            participant = _Participant(thread.name)
+            participant = _Participant(thread)
             self._participants[thread] = participant
-            self._holder = participant
+            self._holder = self._owner = participant
 
     def detach(self) -> None:
         """The attached thread leaves; whatever still participates stays parked forever."""
         with self._lock:
             self._closed = True
+            self._stall_changed.notify()
         self.leave(threading.current_thread())
 
     @property
@@ -267,7 +311,8 @@ class SimulatedClock:
                 nxt = self._ready.popleft()
                 break
             if not self._timers:
-                return False  # every participant waits for something none of them will do
+                self._stalled()  # every participant waits for something none of them does
+                return False
             deadline, _, token, nxt = heapq.heappop(self._timers)
             if token != nxt.token:
                 continue  # woken earlier by a notify, or gone
@@ -276,6 +321,7 @@ class SimulatedClock:
             break
         nxt.token += 1
         self._holder = nxt
+        self._stall = None
         self.handoffs += 1
         if nxt is parking:
             return True
@@ -297,10 +343,54 @@ class SimulatedClock:
         if participant in self._ready:
             self._ready.remove(participant)
 
+    # Deadlock watch ---------------------------------------------------------------------
+    def _stalled(self) -> None:
+        """Start a stall and have the watchdog (a thread off the clock) time it."""
+        self._stall = next(self._stalls)
+        if self._watchdog is None:
+            self._watchdog = threading.Thread(
+                target=self._watch, name="simulated-clock-watchdog", daemon=True
+            )
+            self._watchdog.start()
+        self._stall_changed.notify()
+
+    def _watch(self) -> None:
+        with self._lock:
+            while not self._closed:
+                stall = self._stall
+                if stall is None:
+                    self._stall_changed.wait()
+                    continue
+                end = time.monotonic() + self._deadlock_after
+                while self._stall == stall and not self._closed:
+                    remaining = end - time.monotonic()
+                    if remaining <= 0.0:
+                        self._break_deadlock()
+                        break
+                    self._stall_changed.wait(remaining)
+
+    def _break_deadlock(self) -> None:
+        """Give the turn to the `use()` thread with `ClockDeadlock` to raise."""
+        owner = self._owner
+        assert owner is not None and self._holder is None  # a stall parks every participant
+        report = "; ".join(p.describe() for p in self._participants.values())
+        owner.error = ClockDeadlock(
+            "every thread on the simulated clock waits with no deadline and nothing set "
+            f"what they wait for in {self._deadlock_after:g} s of wall time: {report}"
+        )
+        self._unwait(owner)
+        owner.token += 1
+        self._holder = owner
+        self._stall = None
+        owner.go.set()
+
     @staticmethod
     def _await_turn(participant: _Participant) -> None:
         participant.go.wait()
         participant.go.clear()
+        error, participant.error = participant.error, None
+        if error is not None:
+            raise error
 
 
 _current: Clock = RealClock()
@@ -340,10 +430,14 @@ def sleep(seconds: float) -> None:
 
 
 class Event:
-    """`threading.Event` whose waits follow the current clock."""
+    """`threading.Event` whose waits follow the current clock.
 
-    def __init__(self) -> None:
+    `description` names what the event stands for in a `ClockDeadlock` report.
+    """
+
+    def __init__(self, description: str = "an Event") -> None:
         self._flag = threading.Event()
+        self.description = description
 
     def is_set(self) -> bool:
         return self._flag.is_set()
@@ -360,10 +454,16 @@ class Event:
 
 
 class Condition:
-    """`threading.Condition` (on a plain lock) whose waits follow the current clock."""
+    """`threading.Condition` (on a plain lock) whose waits follow the current clock.
 
-    def __init__(self, lock: threading.Lock | None = None) -> None:
+    `description` names what the condition stands for in a `ClockDeadlock` report.
+    """
+
+    def __init__(
+        self, lock: threading.Lock | None = None, description: str = "a Condition"
+    ) -> None:
         self._lock = lock if lock is not None else threading.Lock()
+        self.description = description
         self._cond = threading.Condition(self._lock)
 
     def __enter__(self) -> bool:
@@ -397,7 +497,7 @@ class Thread(threading.Thread):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._clock: Clock = _current
-        self._finished = Event()
+        self._finished = Event(f"thread {self.name!r} to finish")
 
     def start(self) -> None:
         self._clock = _current

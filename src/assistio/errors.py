@@ -37,3 +37,7 @@ class DeviceFault(AssistioError):
 
 class SafetyStop(AssistioError):
     """The safety stage stopped the arm and the run cannot continue."""
+
+
+class ClockDeadlock(AssistioError):
+    """Every thread on a simulated clock waits for something none of them will do."""
