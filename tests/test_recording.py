@@ -6,6 +6,7 @@ import itertools
 import json
 import os
 import signal
+import struct
 import subprocess
 import sys
 import textwrap
@@ -19,6 +20,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
 
 from assistio.errors import AssistioError
 from assistio.logs import LogError, format_summary, iter_messages, summarize
@@ -239,6 +241,75 @@ def test_non_mcap_file_is_a_clear_error(tmp_path: Path) -> None:
         with pytest.raises(LogError, match="not an MCAP file") as info:
             summarize(path)
         assert "\n" not in str(info.value)
+
+
+def _chunked_log(path: Path, chunks: int = 5, per_chunk: int = 10) -> list[int]:
+    """A complete log of `chunks` flushed chunks; returns the file size after each flush."""
+    ends = []
+    with open(path, "wb") as f:
+        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer.start(profile="assistio", library="test")
+        schema = writer.register_schema("assistio.Frame", "jsonschema", b"{}")
+        channel = writer.register_channel("/frame", "json", schema)
+        for i in range(chunks * per_chunk):
+            writer.add_message(channel, i * 1_000_000, json.dumps({"i": i}).encode(), 0)
+            if (i + 1) % per_chunk == 0:
+                writer.flush()
+                ends.append(f.tell())
+        writer.finish()
+    return ends
+
+
+def _inside_chunk_at(data: bytes, offset: int) -> int:
+    """The middle of the chunk record that starts at `offset`."""
+    opcode, length = struct.unpack_from("<BQ", data, offset)
+    assert opcode == 0x06  # a chunk
+    return offset + 9 + length // 2
+
+
+def test_a_log_cut_mid_record_is_read_up_to_the_last_whole_chunk(tmp_path: Path) -> None:
+    whole = tmp_path / "whole.mcap"
+    ends = _chunked_log(whole)
+    data = whole.read_bytes()
+    assert [m["i"] for _, _, m in iter_messages(whole)] == list(range(50))
+    cuts = [_inside_chunk_at(data, end) for end in ends[:-1]]  # inside chunk k + 1
+    cuts.append(len(data) - 3)  # inside the closing magic
+    for k, cut in enumerate(cuts, start=1):
+        path = tmp_path / f"cut{k}.mcap"
+        path.write_bytes(data[:cut])
+        expected = list(range(50)) if cut > ends[-1] else list(range(10 * k))
+        assert [m["i"] for _, _, m in iter_messages(path)] == expected, cut
+        summary = summarize(path)
+        assert not summary.complete and summary.damage == ""
+        assert summary.channels[0].count == len(expected)
+        assert "truncated (recovered up to last flush)" in format_summary(summary)
+
+
+def test_a_damaged_chunk_ends_the_reading_and_says_so(tmp_path: Path) -> None:
+    path = tmp_path / "damaged.mcap"
+    ends = _chunked_log(path)
+    data = bytearray(path.read_bytes())
+    middle = _inside_chunk_at(data, ends[1])  # inside the third chunk's compressed data
+    data[middle : middle + 8] = b"\xff" * 8
+    path.write_bytes(bytes(data))
+    assert [m["i"] for _, _, m in iter_messages(path)] == list(range(20))
+    summary = summarize(path)
+    assert not summary.complete and summary.channels[0].count == 20
+    assert summary.damage  # a CRC or zstd error, named
+    line = next(x for x in format_summary(summary).splitlines() if x.startswith("status:"))
+    assert line.startswith("status:   damaged (recovered up to the damage: ")
+
+
+def test_garbage_is_a_one_line_error_also_after_the_magic(tmp_path: Path) -> None:
+    noise = np.random.default_rng(0).bytes(4096)
+    for name, content in [("noise", noise), ("magic-then-noise", b"\x89MCAP0\r\n" + noise)]:
+        path = tmp_path / f"{name}.mcap"
+        path.write_bytes(content)
+        with pytest.raises(LogError, match="not an MCAP file") as info:
+            summarize(path)
+        assert "\n" not in str(info.value) and str(path) in str(info.value)
+        with pytest.raises(LogError, match="not an MCAP file"):
+            list(iter_messages(path))
 
 
 class _Unencodable:

@@ -1,16 +1,13 @@
 """Read and summarise assistio MCAP logs, including logs cut short by a crash.
 
-Why not just ``mcap.reader.make_reader``: on a file without footer (the process was
-killed, the machine lost power) mcap 1.6's ``SeekingReader`` looks for the summary at
-the end of the file, finds a partial record instead and raises (``McapError`` or
-``EndOfFile``) before yielding a single message. This module streams records from the
-start instead, checks each record's length against the bytes actually present, verifies
-chunk CRCs, and stops cleanly at the first incomplete record. Everything up to the
-recorder's last flush (at most ``flush_interval`` before the crash) is recovered and the
-summary says ``complete=False``.
+Records are read in file order with the ``mcap`` package's ``StreamReader`` (chunk CRCs
+checked), not with ``make_reader``: on a file without footer (the process was killed,
+the machine lost power) its seeking reader looks for the summary at the end of the file
+and raises before yielding a single message. Streaming from the start recovers every
+whole chunk, that is everything up to the recorder's last flush (at most
+``flush_interval`` before the crash), and the summary says ``complete=False``.
 
-Reading a crashed log with the plain ``mcap`` package (no assistio) also works with its
-``StreamReader``, which yields records in file order and raises at the truncated tail::
+Reading a crashed log with the plain ``mcap`` package (no assistio) works the same way::
 
     import json
     from mcap.records import Channel, Message
@@ -27,8 +24,10 @@ Reading a crashed log with the plain ``mcap`` package (no assistio) also works w
         except Exception:  # EndOfFile, or a CRC/zstd error from the last partial chunk
             pass
 
-The ``validate_crcs=True`` matters: without it a chunk cut mid-record may be parsed
-from short data. A complete log (footer present) reads normally with ``make_reader``.
+The ``validate_crcs=True`` matters: ``StreamReader`` reads a record cut short from the
+bytes that are there, and only the CRC tells the last partial chunk from a whole one
+(this module also makes such a short read end the stream). A complete log (footer
+present) reads normally with ``make_reader``.
 
 A missing file, or one that is not MCAP, raises :class:`LogError` (an ``AssistioError``)
 with a one-line message.
@@ -38,16 +37,14 @@ from __future__ import annotations
 
 import json
 import os
-import struct
-import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from io import BytesIO
 from typing import Any, BinaryIO, Final
 
-from mcap.data_stream import ReadDataStream
-from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Header, Metadata, Schema
+from mcap.exceptions import EndOfFile, InvalidMagic, McapError
+from mcap.records import Channel, Footer, Header, McapRecord, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader
+from zstandard import ZstdError
 
 from assistio.errors import AssistioError
 
@@ -60,10 +57,13 @@ __all__ = [
     "summarize",
 ]
 
-_MAGIC: Final = b"\x89MCAP0\r\n"
-_RECORD_HEAD: Final = struct.Struct("<BQ")
-_MESSAGE_HEAD: Final = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _RECORDER_METADATA: Final = "assistio.recorder"
+_MAGIC_SIZE: Final = 8
+#: Larger than any record the recorder writes; a bigger length is damage, not data.
+_RECORD_SIZE_LIMIT: Final = 1 << 30
+#: What a damaged record raises: a bad length, CRC, zstd stream (the recorder's
+#: compression) or string.
+_DAMAGE: Final = (McapError, CRCValidationError, ZstdError, ValueError)
 
 
 class LogError(AssistioError):
@@ -95,121 +95,85 @@ class LogSummary:
     metadata: dict[str, str] = field(default_factory=dict)
     profile: str = ""
     dropped: int | None = None  # messages the recorder could not keep up with; None if unknown
+    damage: str = ""  # what stopped the reading, when it was damage rather than a cut
 
 
 class _Scan:
-    """One sequential pass over a log that tolerates a truncated tail."""
+    """One sequential pass over a log that stops cleanly at a truncated or damaged tail."""
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = os.fspath(path)
         self.complete = False
+        self.damage = ""  # why the reading stopped before the footer, if it was damage
         self.profile = ""
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.metadata: list[Metadata] = []
 
-    def messages(self) -> Iterator[tuple[int, int, bytes]]:
-        """Yield ``(channel_id, log_time_ns, data)`` in file order; stop at a damaged tail."""
+    def messages(self) -> Iterator[Message]:
+        """Yield the messages in file order; keep the other records for the summary."""
         with _open_log(self.path) as f:
-            for opcode, body in _records(f):
-                if opcode == Opcode.MESSAGE:
-                    yield _message(body)
-                elif opcode == Opcode.CHUNK:
-                    inner = _chunk_data(body)
-                    if inner is None:
-                        return  # last chunk cut short or corrupt: recovered up to here
-                    yield from self._inner(inner)
-                elif opcode == Opcode.FOOTER:
-                    self.complete = f.read(len(_MAGIC)) == _MAGIC
-                    return
-                else:
-                    self._other(opcode, body)
+            records = self._records(f)
+            first = next(records, None)
+            if not isinstance(first, Header):
+                raise LogError(f"not an MCAP file (no header record): {self.path}")
+            self.profile = first.profile
+            for record in records:
+                if isinstance(record, Message):
+                    yield record
+                elif isinstance(record, Channel):
+                    self.channels[record.id] = record
+                elif isinstance(record, Schema):
+                    self.schemas[record.id] = record
+                elif isinstance(record, Metadata):
+                    self.metadata.append(record)
+                elif isinstance(record, Footer):
+                    self.complete = True  # the closing magic is checked by the reader
 
-    def _inner(self, data: bytes) -> Iterator[tuple[int, int, bytes]]:
-        pos, end = 0, len(data)
-        while pos + _RECORD_HEAD.size <= end:
-            opcode, length = _RECORD_HEAD.unpack_from(data, pos)
-            start = pos + _RECORD_HEAD.size
-            pos = start + length
-            if pos > end:
+    def _records(self, f: BinaryIO) -> Iterator[McapRecord]:
+        reader = StreamReader(
+            _WholeReads(f), validate_crcs=True, record_size_limit=_RECORD_SIZE_LIMIT
+        )
+        try:
+            yield from reader.records
+        except InvalidMagic:
+            if f.tell() > _MAGIC_SIZE:  # the magic after the footer
+                self.complete, self.damage = False, "bad magic after the footer"
                 return
-            if opcode == Opcode.MESSAGE:
-                channel_id, _, log_time, _ = _MESSAGE_HEAD.unpack_from(data, start)
-                yield channel_id, log_time, data[start + _MESSAGE_HEAD.size : pos]
-            else:
-                self._other(opcode, data[start:pos])
-
-    def _other(self, opcode: int, body: bytes) -> None:
-        stream = ReadDataStream(BytesIO(body))
-        if opcode == Opcode.SCHEMA:
-            schema = Schema.read(stream)
-            self.schemas[schema.id] = schema
-        elif opcode == Opcode.CHANNEL:
-            channel = Channel.read(stream)
-            self.channels[channel.id] = channel
-        elif opcode == Opcode.METADATA:
-            self.metadata.append(Metadata.read(stream))
-        elif opcode == Opcode.HEADER:
-            self.profile = Header.read(stream).profile
+            raise LogError(f"not an MCAP file (bad magic): {self.path}") from None
+        except EndOfFile:
+            self.complete = False  # the writer did not close it: recovered up to here
+        except _DAMAGE as exc:
+            self.complete, self.damage = False, f"{type(exc).__name__}: {exc}"
 
     def schema_name(self, channel: Channel) -> str:
         schema = self.schemas.get(channel.schema_id)
         return schema.name if schema is not None else ""
 
 
+class _WholeReads:
+    """A file whose reads return every byte asked for, or none.
+
+    ``StreamReader`` parses a record from however many bytes a read returns; a record
+    cut off by a crash must end the stream (``EndOfFile``) instead.
+    """
+
+    def __init__(self, f: BinaryIO) -> None:
+        self._f = f
+
+    def read(self, size: int = -1) -> bytes:
+        data = self._f.read(size)
+        return data if size < 0 or len(data) == size else b""
+
+
 def _open_log(path: str) -> BinaryIO:
-    """Open a log and check its magic, turning OS errors into one-line LogErrors."""
+    """Open a log, turning OS errors into one-line LogErrors."""
     try:
-        f = open(path, "rb")  # noqa: SIM115 - returned to a with-block
+        return open(path, "rb")  # the caller closes it in a with-block
     except FileNotFoundError as exc:
         raise LogError(f"no such log file: {path}") from exc
     except OSError as exc:
         raise LogError(f"cannot open log {path}: {exc.strerror}") from exc
-    if f.read(len(_MAGIC)) != _MAGIC:
-        f.close()
-        raise LogError(f"not an MCAP file (bad magic): {path}")
-    return f
-
-
-def _records(f: BinaryIO) -> Iterator[tuple[int, bytes]]:
-    """Yield whole top-level records; a record longer than the bytes left ends the scan."""
-    while True:
-        head = f.read(_RECORD_HEAD.size)
-        if len(head) < _RECORD_HEAD.size:
-            return
-        opcode, length = _RECORD_HEAD.unpack(head)
-        body = f.read(length)
-        if len(body) < length:
-            return
-        yield opcode, body
-
-
-def _message(body: bytes) -> tuple[int, int, bytes]:
-    channel_id, _, log_time, _ = _MESSAGE_HEAD.unpack_from(body)
-    return channel_id, log_time, body[_MESSAGE_HEAD.size :]
-
-
-def _chunk_data(body: bytes) -> bytes | None:
-    """Decompress a chunk and check its CRC; ``None`` if it is damaged."""
-    try:
-        chunk = Chunk.read(ReadDataStream(BytesIO(body)))
-        if chunk.compression == "zstd":
-            import zstandard
-
-            data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-        elif chunk.compression == "lz4":
-            import lz4.frame
-
-            data = lz4.frame.decompress(chunk.data)
-        elif chunk.compression == "":
-            data = chunk.data
-        else:
-            return None
-    except Exception:  # any damage in the last chunk means "recovered up to here"
-        return None
-    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
-        return None
-    return data
 
 
 def iter_messages(
@@ -221,10 +185,10 @@ def iter_messages(
     """
     wanted = None if topics is None else set(topics)
     scan = _Scan(path)
-    for channel_id, log_time, data in scan.messages():
-        channel = scan.channels.get(channel_id)
+    for message in scan.messages():
+        channel = scan.channels.get(message.channel_id)
         if channel is None:
-            raise LogError(f"{scan.path}: message on undeclared channel {channel_id}")
+            raise LogError(f"{scan.path}: message on undeclared channel {message.channel_id}")
         if wanted is not None and channel.topic not in wanted:
             continue
         if channel.message_encoding != "json":
@@ -232,7 +196,7 @@ def iter_messages(
                 f"{scan.path}: topic {channel.topic!r} is {channel.message_encoding!r}, "
                 "assistio.logs decodes JSON only"
             )
-        yield channel.topic, log_time, json.loads(data)
+        yield channel.topic, message.log_time, json.loads(message.data)
 
 
 def summarize(path: str | os.PathLike[str]) -> LogSummary:
@@ -241,7 +205,8 @@ def summarize(path: str | os.PathLike[str]) -> LogSummary:
     counts: dict[int, int] = {}
     first: dict[int, int] = {}
     last: dict[int, int] = {}
-    for channel_id, log_time, _ in scan.messages():
+    for message in scan.messages():
+        channel_id, log_time = message.channel_id, message.log_time
         n = counts.get(channel_id, 0)
         if n == 0:
             first[channel_id] = log_time
@@ -274,12 +239,18 @@ def summarize(path: str | os.PathLike[str]) -> LogSummary:
         metadata=metadata,
         profile=scan.profile,
         dropped=dropped,
+        damage=scan.damage,
     )
 
 
 def format_summary(summary: LogSummary) -> str:
     """Render a summary as the text ``assistio inspect LOG`` prints."""
-    status = "complete" if summary.complete else "truncated (recovered up to last flush)"
+    if summary.complete:
+        status = "complete"
+    elif summary.damage:
+        status = f"damaged (recovered up to the damage: {summary.damage})"
+    else:
+        status = "truncated (recovered up to last flush)"
     lines = [
         f"log:      {summary.path}",
         f"status:   {status}",
