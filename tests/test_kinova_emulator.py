@@ -4,13 +4,15 @@ The client declares the SDK's structures itself from PROTOCOLS.md and the SDK
 documentation (not the driver's, not the emulator's), loads the emulated library with
 ctypes.CDLL like any SDK user, and checks what the controller does by values read back
 through the SDK and seen in the world.
+
+Every test runs on a simulated clock (the emulator's threads and the test's own waits),
+so rates, distances and stop times are exact, whatever the load of the machine.
 """
 
 from __future__ import annotations
 
 import ctypes
 import math
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -19,7 +21,8 @@ import numpy as np
 import pytest
 from pinocchio.utils import rotate
 
-from assistio import devices, registry
+from assistio import clock, devices, registry
+from assistio.clock import SimulatedClock
 from assistio.errors import ConfigurationError
 from assistio.kinematics import KinematicModel
 from assistio.sim import SimContext
@@ -148,23 +151,24 @@ class Client:
 
 def stream(client: Client, seconds: float, **point: Any) -> float:
     """Send one point every 10 ms for `seconds`; returns when the last one went out."""
-    due = time.monotonic()
+    due = clock.now()
     end = due + seconds
     sent = due
     while due < end:
         assert client.send(**point) == OK
-        sent = time.monotonic()
+        sent = clock.now()
         due += 0.01
-        time.sleep(max(0.0, due - time.monotonic()))
+        clock.sleep_until(due)
     return sent
 
 
 def wait_for(condition: Any, timeout: float = 2.0) -> float:
-    start = time.monotonic()
+    """Poll every millisecond; the (simulated) time at which `condition` held."""
+    start = clock.now()
     while not condition():
-        assert time.monotonic() - start < timeout, "condition not met in time"
-        time.sleep(0.001)
-    return time.monotonic()
+        assert clock.now() - start < timeout, "condition not met in time"
+        clock.sleep(0.001)
+    return clock.now()
 
 
 # Fixtures ------------------------------------------------------------------------------------
@@ -172,14 +176,16 @@ def wait_for(condition: Any, timeout: float = 2.0) -> float:
 
 @pytest.fixture
 def emulator(request: pytest.FixtureRequest) -> Iterator[KinovaEmulator]:
-    """The emulator in its own world; indirect parametrisation overrides settings."""
+    """The emulator in its own world, on a simulated clock that the test body shares;
+    indirect parametrisation overrides settings."""
     settings = {"home_deg": HOME, **getattr(request, "param", {})}
-    emu = KinovaEmulator(KinovaEmulatorConfig(**settings), SimContext(), "jaco")
-    emu.start()
-    try:
-        yield emu
-    finally:
-        emu.stop()
+    with clock.use(SimulatedClock()):
+        emu = KinovaEmulator(KinovaEmulatorConfig(**settings), SimContext(), "jaco")
+        emu.start()
+        try:
+            yield emu
+        finally:
+            emu.stop()
     emu.check()
 
 
@@ -297,15 +303,15 @@ def test_angular_velocity_stream_moves_the_arm_and_stops_with_the_stream(
     expected = np.radians(np.float32(command).astype(float))
     q0 = np.array(world.state().q)
     samples: list[np.ndarray] = []
-    due = time.monotonic()
+    due = clock.now()
     for _ in range(60):
         assert client.send(VELOCITY, command) == OK
         samples.append(np.array(world.state().dq))
         due += 0.01
-        time.sleep(max(0.0, due - time.monotonic()))
-    last = time.monotonic()
+        clock.sleep_until(due)
+    last = clock.now()
     moving = [dq for dq in samples if np.any(dq != 0.0)]
-    assert len(moving) >= 40
+    assert len(moving) == 59  # every sample after the first cycle
     for dq in moving:  # degrees/s became rad/s exactly
         assert np.allclose(dq, expected, rtol=1e-12, atol=1e-12)
     velocity, _ = client.angular("GetAngularVelocity")
@@ -313,7 +319,8 @@ def test_angular_velocity_stream_moves_the_arm_and_stops_with_the_stream(
     stopped = wait_for(lambda: not np.any(world.state().dq), timeout=1.0)
     assert stopped - last <= 0.05
     moved = np.degrees(np.array(world.state().q) - q0)
-    assert np.allclose(moved, np.array(command) * 0.6, atol=np.abs(command) * 0.05 + 1e-9)
+    # 60 points of 10 ms: 0.6 s of motion, to within one controller cycle
+    assert np.allclose(moved, np.array(command) * 0.6, atol=np.abs(command) * 0.01 + 1e-9)
 
 
 def test_fifo_is_bounded(emulator: KinovaEmulator, client: Client) -> None:
@@ -363,7 +370,7 @@ def test_fingers_round_trip(emulator: KinovaEmulator, client: Client) -> None:
     wait_for(lambda: abs(emulator.world.state().gripper - opening) < 1e-3)
     # velocity mode moves while the stream lasts and stops at the closed end
     stream(client, 0.3, kind=VELOCITY, hand=PROTOCOL["hand_velocity_mode"], fingers=[4000.0] * 3)
-    time.sleep(0.05)
+    clock.sleep(0.05)
     _, fingers = client.angular()
     assert fingers[2] == closed and 3000.0 < fingers[0] < closed
     assert client.InitFingers() == OK
@@ -385,11 +392,11 @@ def test_cartesian_position_in_metres_and_cartesian_velocity(
     assert np.allclose(rotation, pose.rotation, atol=1e-6)
     z0 = c.Z
     stream(client, 0.5, kind=PROTOCOL["velocity_cartesian"], cartesian=[0, 0, 0.05, 0, 0, 0])
-    time.sleep(0.05)
+    clock.sleep(0.05)
     assert client.GetCartesianPosition(ctypes.byref(out)) == OK
-    # 0.5 s at 0.05 m/s: each point drives one cycle, so a late point on a busy machine
-    # (the stream runs on wall time) moves the arm less; the units are what is checked.
-    assert out.Coordinates.Z - z0 == pytest.approx(0.025, rel=0.2)
+    # 0.5 s at 0.05 m/s, one point per controller cycle (float32 coordinates, one IK
+    # step per cycle: 0.1 mm)
+    assert out.Coordinates.Z - z0 == pytest.approx(0.025, abs=1e-4)
     assert abs(out.Coordinates.X - c.X) < 1e-3
 
 
@@ -422,12 +429,12 @@ def test_stalled_controller_stops_the_arm(emulator: KinovaEmulator, client: Clie
     world = emulator.world
     stream(client, 0.1, kind=VELOCITY, actuators=[10.0])
     emulator.stall(0.3)
-    stalled, stopped = time.monotonic(), None
+    stalled, stopped = clock.now(), None
     for _ in range(10):  # the stream goes on, into a controller that does not run
         assert client.send(VELOCITY, [10.0]) == OK
         if stopped is None and world.state().dq[0] == 0.0:
-            stopped = time.monotonic()
-        time.sleep(0.01)
+            stopped = clock.now()
+        clock.sleep(0.01)
     assert stopped is not None and stopped - stalled <= 0.05
     assert client.fifo().TrajectoryCount >= 8  # queued, not consumed
 
