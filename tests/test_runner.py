@@ -208,11 +208,14 @@ def test_signals_stop_the_run_with_their_exit_code(
     assert kinds[-1] == "shutdown"
 
 
-@pytest.mark.slow
-def test_demo_records_the_configured_rate_for_ten_seconds(tmp_path: Path) -> None:
+def _run_demo(tmp_path: Path, clock: str) -> tuple[list[int], dict, str]:
+    """The README's demo on `clock`, recorded: the frame log times (ns), the first frame
+    and what `assistio inspect` prints."""
+    demo = tmp_path / "demo.toml"
+    demo.write_text(DEMO.read_text().replace("[pipeline]\n", f'[pipeline]\nclock = "{clock}"\n'))
     log = tmp_path / "demo.mcap"
-    proc = _assistio("run", str(DEMO), "--record", str(log), "--quiet")
-    _, err = proc.communicate(timeout=60)
+    proc = _assistio("run", str(demo), "--record", str(log), "--quiet")
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     # Read with the plain mcap package only, as a user without assistio would.
     with open(log, "rb") as f:
@@ -222,17 +225,35 @@ def test_demo_records_the_configured_rate_for_ten_seconds(tmp_path: Path) -> Non
             for _, channel, message in reader.iter_messages(topics=["/frame"])
         ]
         first = json.loads(next(reader.iter_messages(topics=["/frame"]))[2].data)
-    span = (times[-1] - times[0]) / 1e9
-    rate = (len(times) - 1) / span
-    assert 9.9 <= span <= 10.1
-    assert abs(rate - 100.0) / 100.0 < 0.02
-    assert len(first["state"]["q"]) == 6
-    world = first["annotations"]["sim.world"]
-    assert world["collision_events"] == 0 and world["min_distance"] > 0
     out = subprocess.run(
         [sys.executable, "-m", "assistio.cli", "inspect", str(log)],
         capture_output=True, text=True, check=True,
     ).stdout
+    return times, first, out
+
+
+@pytest.mark.slow
+def test_the_demo_records_every_tick_for_ten_seconds_on_the_simulated_clock(
+    tmp_path: Path,
+) -> None:
+    times, first, out = _run_demo(tmp_path, "simulated")
+    assert int(np.abs(np.diff(times) - 10_000_000).max()) <= 1  # 10 ms apart, to the ns
+    # From 0 to the 10 s duration; the tick at 10.0 s is in or out depending on the
+    # rounding of deadlines that add 0.01 s a thousand times.
+    assert 9_990_000_000 - 1 <= times[-1] - times[0] <= 10_000_000_000
+    assert len(first["state"]["q"]) == 6
+    world = first["annotations"]["sim.world"]
+    assert world["collision_events"] == 0 and world["min_distance"] > 0
     frame_row = next(line.split() for line in out.splitlines() if "/frame" in line)
     assert int(frame_row[2]) == len(times)  # inspect counts what the mcap reader read
+    assert "complete" in out
+
+
+@pytest.mark.realtime
+def test_the_demo_keeps_100_hz_within_2_percent_on_the_real_clock(tmp_path: Path) -> None:
+    times, _, out = _run_demo(tmp_path, "real")
+    span = (times[-1] - times[0]) / 1e9
+    rate = (len(times) - 1) / span
+    assert 9.9 <= span <= 10.1
+    assert abs(rate - 100.0) / 100.0 < 0.02
     assert "complete" in out
