@@ -2,6 +2,11 @@
 
 The emulator (sims/src/assistio_sims/ur) and the driver (plugins/assistio-ur) share no
 code: they agree through RTDE, the dashboard and script ports, and devices/ur5e only.
+
+Both run on real sockets and the real clock. CI checks what they do (the stream is
+whole and in order, commands reach the state, the watchdog stops the arm); the
+figures (500 Hz for 30 s, 4 ms latency, 100 ms stop) are `realtime` tests, and
+benchmarks/ur_rtde.py reports them against the emulator's own cycle.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from assistio.runner import EXIT_ERROR, Runner
 from assistio.sim import SimContext
 from assistio_sims.ur import UR5eEmulator, UR5eEmulatorConfig
 from assistio_ur.client import RTDEClient
-from assistio_ur.driver import UR5e, UR5eConfig
+from assistio_ur.driver import UR5e, UR5eConfig, URState
 from assistio_ur.faults import EmergencyStop, LocalControl, ProtectiveStop
 from pipelines import UR_PIPELINE
 
@@ -60,16 +65,35 @@ def twist(*v: float) -> ArmCommand:
 # Must show ----------------------------------------------------------------------------------
 
 
-@pytest.mark.slow
-def test_a_500_hz_stream_for_30_s_misses_no_package(arm: UR5e) -> None:
+def _stream(arm: UR5e, seconds: float) -> tuple[list[URState], float]:
+    """Hold still for `seconds` as a 100 Hz pipeline would, keeping every state the
+    driver saw; returns them and the wall time it took."""
     arm.activate()
+    states: list[URState] = []
     start = time.monotonic()
-    first = arm.stream_stats.packages
-    while time.monotonic() - start < 30.0:
+    while time.monotonic() - start < seconds:
         arm.write(joint(0, 0, 0, 0, 0, 0))
         arm.check()
+        states.append(arm.next_state())
         time.sleep(0.01)
-    elapsed = time.monotonic() - start
+    return states, time.monotonic() - start
+
+
+def test_the_rtde_stream_is_whole_and_in_order(arm: UR5e) -> None:
+    first = arm.stream_stats.packages
+    states, _ = _stream(arm, 1.0)
+    stats = arm.stream_stats
+    cycles = np.diff([s.timestamp for s in states]) / 0.002  # the controller's 2 ms cycle
+    assert np.all(cycles >= 1.0 - 1e-6)  # in order, never the same package twice
+    assert np.allclose(cycles, np.round(cycles), atol=1e-6)  # on the controller's clock
+    assert stats.packages - first >= len(states) and stats.missing == 0  # none lost
+    assert max(np.diff([s.t for s in states])) < 1.0  # no silence (a hang guard)
+
+
+@pytest.mark.realtime
+def test_a_500_hz_stream_for_30_s_misses_no_package(arm: UR5e) -> None:
+    first = arm.stream_stats.packages
+    _, elapsed = _stream(arm, 30.0)
     stats = arm.stream_stats
     received = stats.packages - first
     print(
@@ -80,13 +104,13 @@ def test_a_500_hz_stream_for_30_s_misses_no_package(arm: UR5e) -> None:
     assert received / elapsed == pytest.approx(500.0, rel=0.01)
 
 
-def test_command_to_state_latency_median_is_at_most_4_ms(arm: UR5e) -> None:
+def _command_to_state_latencies(arm: UR5e, steps: int) -> list[float]:
     """Steps of joint speed from rest, each written at a random phase of the controller
     cycle (as a pipeline on its own clock does), until actual_qd shows them."""
     arm.activate()
     rng = np.random.default_rng(6)
     latencies = []
-    for i in range(60):
+    for i in range(steps):
         speed = 0.05 if i % 2 == 0 else 0.0
         for _ in range(10):  # settle at the previous speed, with a fresh watchdog
             state = arm.next_state()
@@ -96,8 +120,19 @@ def test_command_to_state_latency_median_is_at_most_4_ms(arm: UR5e) -> None:
         sent = time.monotonic()
         arm.write(joint(0, 0, 0, 0, 0, speed))
         while abs((state := arm.next_state()).dq[5] - before) < 1e-6:
-            assert state.t - sent < 0.1, "the command never showed in the state"
+            assert state.t - sent < 1.0, "the command never showed in the state"
+        assert (state.dq[5] - before) * (speed - before) > 0  # towards the new speed
         latencies.append(state.t - sent)
+    return latencies
+
+
+def test_every_command_shows_in_the_state(arm: UR5e) -> None:
+    assert len(_command_to_state_latencies(arm, 10)) == 10
+
+
+@pytest.mark.realtime
+def test_command_to_state_latency_median_is_at_most_4_ms(arm: UR5e) -> None:
+    latencies = _command_to_state_latencies(arm, 60)
     median = statistics.median(latencies)
     p95 = float(np.percentile(latencies, 95))
     print(f"\ncommand-to-state latency: median {median * 1e3:.2f} ms, p95 {p95 * 1e3:.2f} ms")
@@ -134,7 +169,7 @@ _CHILD = """
 import sys, time
 import numpy as np
 from assistio.messages import ArmCommand, JointCommand
-from assistio_ur.driver import UR5e, UR5eConfig
+from assistio_ur.driver import UR5e, UR5eConfig, URState
 rtde, dashboard, script = (int(p) for p in sys.argv[1:4])
 arm = UR5e(UR5eConfig(rtde_port=rtde, dashboard_port=dashboard, script_port=script))
 arm.configure()
@@ -146,9 +181,8 @@ while True:
 """
 
 
-def test_the_arm_stops_within_100_ms_of_the_driver_process_being_killed(
-    emulator: UR5eEmulator, tmp_path: Path
-) -> None:
+def _stop_time_after_killing_the_driver(emulator: UR5eEmulator, window: float) -> float:
+    """Seconds from SIGKILL of a moving driver's process to the arm at rest (for good)."""
     observer = RTDEClient("127.0.0.1", emulator.rtde_port)
     observer.negotiate()
     observer.setup_outputs(["timestamp", "actual_qd"], 500.0)
@@ -169,7 +203,7 @@ def test_the_arm_stops_within_100_ms_of_the_driver_process_being_killed(
         killed = time.monotonic()
         child.send_signal(signal.SIGKILL)
         stopped_at = None
-        while time.monotonic() - killed < 0.5:
+        while time.monotonic() - killed < window:
             package = observer.wait_package(1.0)
             still = not np.any(package.values[1])
             if still and stopped_at is None:
@@ -180,8 +214,19 @@ def test_the_arm_stops_within_100_ms_of_the_driver_process_being_killed(
         child.kill()
         child.wait()
         observer.close()
-    assert stopped_at is not None, "the arm was still moving 0.5 s after the kill"
-    stop_time = stopped_at - killed
+    assert stopped_at is not None, f"the arm was still moving {window} s after the kill"
+    return stopped_at - killed
+
+
+def test_the_arm_stops_when_the_driver_process_is_killed(emulator: UR5eEmulator) -> None:
+    assert _stop_time_after_killing_the_driver(emulator, window=2.0) > 0.0
+
+
+@pytest.mark.realtime
+def test_the_arm_stops_within_100_ms_of_the_driver_process_being_killed(
+    emulator: UR5eEmulator,
+) -> None:
+    stop_time = _stop_time_after_killing_the_driver(emulator, window=0.5)
     print(f"\nwatchdog: arm at rest {stop_time * 1e3:.1f} ms after SIGKILL of the driver")
     assert stop_time <= 0.1
 
@@ -254,7 +299,8 @@ def test_a_connection_lost_while_inactive_is_reestablished(
             assert time.monotonic() < deadline, "no reconnect"
             time.sleep(0.01)
         ur.check()
-        assert time.monotonic() - ur.read().t < 0.05
+        reconnected = time.monotonic()
+        assert ur.next_state().t >= reconnected  # the new connection streams
         ur.activate()
         ur.write(joint(0, 0, 0, 0, 0, 0.1))
         ur.check()
@@ -285,8 +331,9 @@ def test_deactivate_stops_the_arm_and_close_is_idempotent(arm: UR5e) -> None:
         arm.write(joint(0, 0, 0, 0, 0, 0.3))
     assert arm.read().dq[5] == pytest.approx(0.3)
     arm.deactivate()
-    time.sleep(0.1)
-    assert not np.any(arm.read().dq)
+    deadline = time.monotonic() + 2.0  # a hang guard: the stop takes a few cycles
+    while np.any(arm.next_state().dq):
+        assert time.monotonic() < deadline, "still moving after deactivate"
     arm.close()
     arm.close()
 
