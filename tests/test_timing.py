@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
+from assistio import clock
+from assistio.clock import SimulatedClock
 from assistio.timing import CycleTimer, LogHistogram
 
 
@@ -26,20 +26,35 @@ def test_empty_histogram_is_nan() -> None:
 
 
 def test_fixed_rate_without_drift_and_an_overrun_is_counted() -> None:
-    timer = CycleTimer(0.005)
-    start = timer.start()
-    starts = []
-    for i in range(60):
-        starts.append(timer.begin_tick())
-        if i == 30:
-            time.sleep(0.02)  # four periods: one overrun, re-phased, not bunched
-        timer.end_work()
-    assert timer.overruns >= 1  # the stall; a loaded machine may add more
-    gaps = np.diff(starts)
-    assert gaps.min() > 0.003  # missed ticks are skipped, never run back to back
-    before = starts[30] - start
-    assert before == pytest.approx(30 * 0.005, abs=0.004)  # no drift up to the stall
+    with clock.use(SimulatedClock()):  # exact times: the schedule, not the machine's load
+        timer = CycleTimer(0.005)
+        start = timer.start()
+        starts = []
+        for i in range(60):
+            starts.append(timer.begin_tick())
+            if i == 30:
+                clock.sleep(0.02)  # four periods: one overrun, re-phased, not bunched
+            timer.end_work()
+    assert timer.overruns == 1
+    gaps = np.round(np.diff(starts), 9)
+    assert set(gaps[:30]) == {0.005}  # no drift up to the stall
+    assert gaps[30] == 0.02  # the late tick starts when the stall ends ...
+    assert set(gaps[31:]) == {0.005}  # ... and the next ones one period apart from it
+    assert starts[0] == start and starts[30] - start == pytest.approx(30 * 0.005)
     summary = timer.summary()
-    assert summary.ticks == 60 and summary.overruns == timer.overruns
-    assert summary.jitter_max_us > 10_000
+    assert summary.ticks == 60 and summary.overruns == 1
+    assert summary.jitter_max_us == pytest.approx(15_000, rel=0.02)  # 20 ms - one period
     assert "60 ticks" in summary.format()
+
+
+def test_a_late_tick_within_one_period_keeps_the_schedule() -> None:
+    with clock.use(SimulatedClock()):
+        timer = CycleTimer(0.01)
+        start = timer.start()
+        starts = []
+        for i in range(5):
+            starts.append(timer.begin_tick())
+            if i == 1:
+                clock.sleep(0.015)  # the next tick starts 5 ms late: no overrun
+    assert timer.overruns == 0
+    assert np.round(np.array(starts) - start, 9).tolist() == [0.0, 0.01, 0.025, 0.03, 0.04]
