@@ -126,9 +126,9 @@ def test_summarize_counts_and_rates(tmp_path: Path) -> None:
     assert "1000.0 Hz" in text and "10.0 Hz" in text and "1.999 s" in text
 
 
-def test_flush_interval_makes_data_readable_before_close(tmp_path: Path) -> None:
-    path = tmp_path / "live.mcap"
-    rec = Recorder(path, flush_interval=0.2)
+def _read_while_recording(path: Path, flush_interval: float) -> tuple[int, int]:
+    """Write at about 1 kHz for 1.2 s, then read the open log: (written, readable)."""
+    rec = Recorder(path, flush_interval=flush_interval)
     try:
         rec.add_channel("/frame", "assistio.Frame", FRAME_SCHEMA)
         sizes = []
@@ -145,8 +145,6 @@ def test_flush_interval_makes_data_readable_before_close(tmp_path: Path) -> None
         summary = summarize(path)
         assert not summary.complete
         recovered = summary.channels[0].count
-        # Everything older than one flush interval (+ slack for a loaded machine) is on disk.
-        assert recovered >= i - 0.6 * 1000
         times = [t for _, t, _ in iter_messages(path)]
         assert times == [k * 1_000_000 for k in range(len(times))]
         assert "truncated (recovered up to last flush)" in format_summary(summary)
@@ -154,6 +152,19 @@ def test_flush_interval_makes_data_readable_before_close(tmp_path: Path) -> None
         rec.close()
     assert summarize(path).complete
     assert summarize(path).channels[0].count == i
+    return i, recovered
+
+
+def test_flush_interval_makes_data_readable_before_close(tmp_path: Path) -> None:
+    written, recovered = _read_while_recording(tmp_path / "live.mcap", flush_interval=0.2)
+    assert 0 < recovered <= written
+
+
+@pytest.mark.realtime
+def test_at_most_one_flush_interval_is_not_yet_on_disk(tmp_path: Path) -> None:
+    written, recovered = _read_while_recording(tmp_path / "live.mcap", flush_interval=0.2)
+    # Everything older than one flush interval (+ slack) is on disk.
+    assert recovered >= written - 0.6 * 1000
 
 
 CRASH_WRITER = textwrap.dedent(
@@ -178,9 +189,8 @@ CRASH_WRITER = textwrap.dedent(
 )
 
 
-@pytest.mark.slow
-def test_sigkill_mid_recording_recovers_up_to_last_flush(tmp_path: Path) -> None:
-    path = tmp_path / "crash.mcap"
+def _killed_recording(path: Path) -> list[tuple[str, int, dict[str, Any]]]:
+    """Record at 1 kHz in a child process, SIGKILL it after 2.5 s; what the log holds."""
     env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.Popen(
         [sys.executable, "-c", CRASH_WRITER, str(path)], stdout=subprocess.PIPE, env=env
@@ -198,7 +208,7 @@ def test_sigkill_mid_recording_recovers_up_to_last_flush(tmp_path: Path) -> None
     assert not summary.complete
     assert summary.dropped is None  # the recorder never got to write its own stats
     rows = list(iter_messages(path))
-    assert len(rows) >= 1500
+    assert rows, "nothing recovered"
     assert [m["i"] for _, _, m in rows] == list(range(len(rows)))  # no gaps, in order
     times = [t for _, t, _ in rows]
     assert all(b > a for a, b in itertools.pairwise(times))
@@ -221,6 +231,18 @@ def test_sigkill_mid_recording_recovers_up_to_last_flush(tmp_path: Path) -> None
         except Exception:
             pass
     assert plain == [("/frame", k) for k in range(len(rows))]
+    return rows
+
+
+@pytest.mark.slow
+def test_sigkill_mid_recording_recovers_up_to_last_flush(tmp_path: Path) -> None:
+    _killed_recording(tmp_path / "crash.mcap")
+
+
+@pytest.mark.realtime
+def test_sigkill_after_2_5_s_loses_at_most_one_flush_interval(tmp_path: Path) -> None:
+    rows = _killed_recording(tmp_path / "crash.mcap")
+    assert len(rows) >= 1500  # 2.5 s at 1 kHz, flushed every second
 
 
 def test_missing_file_is_a_clear_error(tmp_path: Path) -> None:
@@ -345,10 +367,8 @@ def test_full_queue_counts_drops_instead_of_blocking(tmp_path: Path) -> None:
     path = tmp_path / "drops.mcap"
     with Recorder(path, queue_size=10) as rec:
         rec.add_channel("/frame", "assistio.Frame", FRAME_SCHEMA)
-        start = time.perf_counter()
         for i in range(5000):
-            rec.write("/frame", i, _frame(i))
-        assert time.perf_counter() - start < 1.0
+            rec.write("/frame", i, _frame(i))  # a blocking write would drop nothing
         dropped = rec.dropped
     assert dropped > 0
     s = summarize(path)
