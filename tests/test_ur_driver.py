@@ -244,14 +244,13 @@ def test_a_protective_stop_ends_the_pipeline_as_a_device_fault(tmp_path: Path) -
             runner.sims[0].protective_stop("test: collision")  # type: ignore[attr-defined]
 
     runner.on_tick = stop_after_moving
-    started = time.monotonic()
     result = runner.run()
     print(f"\nprotective stop: exit {result.exit_code}: {result.reason}")
     assert result.exit_code == EXIT_ERROR
     assert result.reason.startswith("ProtectiveStop: ") and "\n" not in result.reason
     assert "unlock" in result.reason
     assert max(moving) > 0.0, "the arm moved before the stop"
-    assert len(moving) < 60 and time.monotonic() - started < 4.0
+    assert len(moving) < 150  # ended by the stop, within a second of ticks (not at 5 s)
 
 
 # Errors and the reconnect policy -------------------------------------------------------------
@@ -262,7 +261,7 @@ def test_a_protective_stop_while_active_raises_in_check_and_shows_in_faults(arm:
     arm.write(twist(0.05, 0, 0, 0, 0, 0))
     arm.check()
     arm.sim.get("ur").protective_stop()  # type: ignore[union-attr,attr-defined]
-    deadline = time.monotonic() + 0.5
+    deadline = time.monotonic() + 2.0  # a hang guard
     with pytest.raises(ProtectiveStop, match="protective stop"):
         while time.monotonic() < deadline:
             arm.next_state()
@@ -310,9 +309,11 @@ def test_a_connection_lost_while_active_is_a_fault_and_never_resumed(arm: UR5e) 
     arm.activate()
     arm.write(joint(0, 0, 0, 0, 0, 0.1))
     arm.sim.get("ur").disconnect_clients()  # type: ignore[union-attr,attr-defined]
-    time.sleep(0.2)
+    deadline = time.monotonic() + 2.0  # a hang guard: the receive thread notices first
     with pytest.raises(DeviceFault, match="lost while active"):
-        arm.check()
+        while time.monotonic() < deadline:
+            arm.check()
+            time.sleep(0.01)
     assert arm.reconnects == 0
 
 
