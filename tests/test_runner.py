@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -15,7 +14,11 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from assistio import logs
+from assistio import clock, config, logs
+from assistio.config import PipelineConfig
+from assistio.filter import Filter
+from assistio.frame import Frame
+from assistio.messages import ArmCommand
 from assistio.runner import EXIT_ERROR, EXIT_OK, Runner
 from fixtures import runner_stages
 from pipelines import pipeline
@@ -24,38 +27,45 @@ ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "sims" / "demo" / "demo.toml"
 
 
-class WorldProbe:
-    """Samples the world's joint velocity every millisecond from its own thread."""
+class ClockStall(Filter):
+    """Stalls the loop for `seconds` on the run's clock, once, at tick `start`."""
 
-    def __init__(self, runner: Runner) -> None:
-        self.runner = runner
-        self.samples: list[tuple[float, float]] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
+    Config = runner_stages.TickWindow
+    reads = ("twist",)
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                state = self.runner.sims[0].world.state()  # type: ignore[attr-defined]
-            except (IndexError, RuntimeError):  # not started yet
-                time.sleep(0.001)
-                continue
-            self.samples.append((time.monotonic(), float(np.abs(state.dq).max())))
-            time.sleep(0.001)
-
-    def __enter__(self) -> WorldProbe:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join()
+    def step(self, frame: Frame) -> None:
+        cfg: runner_stages.TickWindow = self.config  # type: ignore[assignment]
+        if frame.tick == cfg.start:
+            clock.sleep(cfg.seconds)
 
 
-def record_ticks(runner: Runner) -> list[tuple[float, int, object]]:
+def on_the_simulated_clock(cfg: PipelineConfig) -> PipelineConfig:
+    """The same pipeline, run on the simulated clock."""
+    tables = {**cfg.raw, "pipeline": {**cfg.raw["pipeline"], "clock": "simulated"}}
+    return config.variant(cfg, tables)
+
+
+def record_ticks(
+    runner: Runner, probe_until: float | None = None
+) -> tuple[list[tuple[float, int, object]], list[tuple[float, float]]]:
+    """Every tick as (time, tick, command sent); with `probe_until`, also the world's
+    largest joint speed every millisecond (on the run's clock) until then."""
     ticks: list[tuple[float, int, object]] = []
-    runner.on_tick = lambda frame, sent: ticks.append((time.monotonic(), frame.tick, sent))
-    return ticks
+    samples: list[tuple[float, float]] = []
+
+    def probe() -> None:
+        world = runner.sims[0].world  # type: ignore[attr-defined]
+        while clock.now() < probe_until:
+            samples.append((clock.now(), float(np.abs(world.state().dq).max())))
+            clock.sleep(0.001)
+
+    def on_tick(frame: Frame, sent: ArmCommand) -> None:
+        if frame.tick == 0 and probe_until is not None:
+            clock.Thread(target=probe, name="probe", daemon=True).start()
+        ticks.append((clock.now(), frame.tick, sent))
+
+    runner.on_tick = on_tick
+    return ticks, samples
 
 
 def events(path: Path) -> list[dict]:
@@ -69,7 +79,7 @@ def test_nan_from_a_filter_stops_the_arm_in_the_same_tick(tmp_path: Path) -> Non
         "start = 30\nticks = 5\n",
     )
     runner = Runner(cfg, duration=0.6, record=tmp_path / "run.mcap")
-    ticks = record_ticks(runner)
+    ticks, _ = record_ticks(runner)
     result = runner.run()
     assert result.exit_code == EXIT_OK
     by_tick = {tick: sent for _, tick, sent in ticks}
@@ -95,26 +105,26 @@ def test_a_stalled_loop_is_stopped_by_age_and_the_stale_command_is_dropped(
     max_age = 0.05
     cfg = pipeline(
         tmp_path,
-        '[[filters]]\nplugin = "fixtures.runner_stages:StallOnce"\nname = "staller"\n'
+        '[[filters]]\nplugin = "test_runner:ClockStall"\nname = "staller"\n'
         "start = 20\nseconds = 0.5\n",
         max_age=max_age,
     )
-    runner = Runner(cfg, duration=1.2, record=tmp_path / "run.mcap")
-    ticks = record_ticks(runner)
-    with WorldProbe(runner) as probe:
-        result = runner.run()
+    # On the simulated clock the stall and the world's 1 kHz steps are exact.
+    runner = Runner(on_the_simulated_clock(cfg), duration=1.2, record=tmp_path / "run.mcap")
+    ticks, samples = record_ticks(runner, probe_until=1.1)
+    result = runner.run()
     assert result.exit_code == EXIT_OK
     last_write = next(t for t, tick, _ in ticks if tick == 19)
     # The world stops the arm by itself once the last command is max_age old ...
-    moving_before = [v for t, v in probe.samples if last_write - 0.05 < t < last_write]
+    moving_before = [v for t, v in samples if last_write - 0.05 < t < last_write]
     assert moving_before and min(moving_before) > 0.0
-    stopped_at = next(t for t, v in probe.samples if t > last_write and v == 0.0)
-    assert stopped_at - last_write <= max_age + 0.01
+    stopped_at = next(t for t, v in samples if t > last_write and v == 0.0)
+    assert stopped_at - last_write == pytest.approx(max_age, abs=0.001)  # one world step
     # ... and the command built before the stall is never sent after it.
     resumed = [sent for t, tick, sent in ticks if tick == 20]
     assert resumed[0].stop
     assert "stale" in resumed[0].reasons[0] or "old" in resumed[0].reasons[0]
-    still = [v for t, v in probe.samples if stopped_at < t < last_write + 0.45]
+    still = [v for t, v in samples if stopped_at < t < last_write + 0.45]
     assert still and max(still) == 0.0
     kinds = [e["kind"] for e in events(tmp_path / "run.mcap")]
     assert "stall" in kinds and any(k.startswith("stale-") for k in kinds)
