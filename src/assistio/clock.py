@@ -125,8 +125,7 @@ class _Participant:
 
     def describe(self) -> str:
         """Who waits for what, and where: one clause of a deadlock report."""
-        waitable = self.waiting_on
-        what = getattr(waitable, "description", None) or type(waitable).__name__
+        what = getattr(self.waiting_on, "description", "its turn")
         return f"{self.name!r} waits for {what} ({_wait_site(self.thread)})"
 
 
