@@ -328,8 +328,8 @@ def _instrumented_runner(parts: _Parts) -> type[Runner]:
             arm.read = wrap("arm.read", arm.read)  # type: ignore[method-assign]
             arm.write = wrap("arm.write", arm.write)  # type: ignore[method-assign]
             safety.step = wrap("safety.step", safety.step)  # type: ignore[method-assign]
-            safety._stop_reason = wrap(  # type: ignore[method-assign]
-                "  safety: checks (finite, age)", safety._stop_reason
+            safety._check = wrap(  # type: ignore[method-assign]
+                "  safety: checks (time, shape, finite)", safety._check
             )
             safety._limit = wrap("  safety: limits", safety._limit)  # type: ignore[method-assign]
             kin = safety.kinematics

@@ -14,7 +14,7 @@ import pytest
 
 from assistio import config
 from assistio.cli import main as assistio_main
-from assistio.filter import StageContext
+from assistio.filter import PipelineServices, StageContext
 from assistio.filters.modal_control import DISPLAY_KEY, MODES, ModalControl, ModalControlConfig
 from assistio.filters.threshold_map import ThresholdMap, ThresholdMapConfig
 from assistio.frame import Frame
@@ -200,7 +200,7 @@ def closed_loop(
     sim = SimContext()
     standard_map = ThresholdMap(ThresholdMapConfig(channel=0), name="map")
     modal = ModalControl(ModalControlConfig(linear_speed=0.05, angular_speed=0.3), name="modal")
-    modal.setup(StageContext(RATE, None, None, sim))
+    modal.setup(StageContext(RATE, services=PipelineServices(display=sim.display)))
     task.update(world.state())
     tick = 0
     while not task.finished:

@@ -10,11 +10,10 @@ import pytest
 
 from assistio import registry
 from assistio.errors import ConfigurationError
-from assistio.filter import StageContext
+from assistio.filter import PipelineServices, StageContext
 from assistio.filters.interface_aware_map import InterfaceAwareMap, InterfaceAwareMapConfig
 from assistio.frame import Frame
 from assistio.messages import InterfaceAction, InterfaceSample, SipPuff
-from assistio.sim import SimContext
 from assistio.usermodel import modelfile
 from assistio.usermodel.dataset import ACTIONS, OUTPUTS, WINDOW
 
@@ -39,7 +38,7 @@ def make_filter(model: Path, **options: object) -> InterfaceAwareMap:
     config = InterfaceAwareMapConfig(model=str(model), **options)
     stage = InterfaceAwareMap(config, name="ia")
     interface = SimpleNamespace(info=SimpleNamespace(channels=("pressure", "raw")))
-    stage.setup(StageContext(120.0, None, interface, SimContext(model.parent)))
+    stage.setup(StageContext(120.0, None, interface, PipelineServices(model.parent)))
     return stage
 
 
@@ -143,7 +142,7 @@ def test_epsilon_override_and_relative_model_path(tmp_path: Path) -> None:
     assert stage.epsilon == 1e-6
     relative = InterfaceAwareMap(InterfaceAwareMapConfig(model="sure.safetensors"), name="ia")
     interface = SimpleNamespace(info=SimpleNamespace(channels=("pressure",)))
-    relative.setup(StageContext(120.0, None, interface, SimContext(tmp_path)))
+    relative.setup(StageContext(120.0, None, interface, PipelineServices(tmp_path)))
     assert relative.epsilon == 0.1
     frames = run(stage, [S.SOFT_SIP] * (WINDOW + 1))
     assert frames[-1].action.label == S.SOFT_SIP  # H ≈ 0.001 is not below 1e-6

@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from assistio.filter import StageContext
+from assistio.filter import PipelineServices, StageContext
 from assistio.filters.modal_control import (
     DISPLAY_KEY,
     MODES,
@@ -43,7 +43,7 @@ class Modal:
     def __init__(self, **options: object) -> None:
         self.context = SimContext()
         self.filter = ModalControl(ModalControlConfig(**options), name="modal-control")
-        self.filter.setup(StageContext(120.0, None, None, self.context))
+        self.filter.setup(StageContext(120.0, services=PipelineServices(display=self.context.display)))
         self.filter.reset()
         self.tick = 0
 
@@ -157,7 +157,7 @@ def test_display_board_and_annotations_follow_every_tick() -> None:
 
 def test_without_a_sim_context_there_is_no_board() -> None:
     flt = ModalControl(ModalControlConfig(), name="modal-control")
-    flt.setup(StageContext(120.0, None, None, None))
+    flt.setup(StageContext(120.0))
     frame = Frame(0.0, 0, action=InterfaceAction(0.0, HP))
     flt.step(frame)
     assert flt.mode == "y"

@@ -13,7 +13,7 @@ import pytest
 
 from assistio import config, logs
 from assistio.errors import ConfigurationError
-from assistio.filter import StageContext
+from assistio.filter import PipelineServices, StageContext
 from assistio.filters.potential_field import (
     PotentialFieldConfig,
     PotentialFieldSafety,
@@ -24,7 +24,6 @@ from assistio.kinematics import KinematicModel
 from assistio.messages import ArmState, Twist
 from assistio.runner import EXIT_OK, Runner
 from assistio.scene import Scene
-from assistio.sim import SimContext
 
 KIN = KinematicModel.from_device("generic-6dof")
 # Tool pointing down, ~11 cm above the shipped table's top, clear of everything.
@@ -84,7 +83,7 @@ def make(tmp_path: Path, *objects: dict[str, Any], **options: Any) -> PotentialF
     options.setdefault("repel_at_rest", True)
     cfg = PotentialFieldConfig(scene="scene.toml", **options)
     flt = PotentialFieldSafety(cfg, name="safety-field")
-    flt.setup(StageContext(120.0, _Arm(), None, SimContext(tmp_path)))
+    flt.setup(StageContext(120.0, _Arm(), None, PipelineServices(tmp_path)))
     flt.reset()
     return flt
 
@@ -372,22 +371,22 @@ def test_scene_paths_resolve_from_the_pipeline_folder(tmp_path: Path) -> None:
     write_scene(folder / "scenes" / "mine.toml", box_below(0.05))
     cfg = PotentialFieldConfig(scene="scenes/mine.toml")
     flt = PotentialFieldSafety(cfg, name="safety-field")
-    flt.setup(StageContext(120.0, _Arm(), None, SimContext(folder)))
+    flt.setup(StageContext(120.0, _Arm(), None, PipelineServices(folder)))
     assert flt.obstacles == ["box"]
-    # Without a pipeline folder only an absolute path can be meant.
-    with pytest.raises(ConfigurationError, match="relative but no pipeline folder"):
-        flt.setup(StageContext(120.0, _Arm(), None, None))
+    # Relative to the pipeline's folder, not the working directory.
+    with pytest.raises(ConfigurationError, match="cannot read scene"):
+        flt.setup(StageContext(120.0, _Arm(), None, PipelineServices(tmp_path)))
     absolute = PotentialFieldConfig(scene=str(folder / "scenes" / "mine.toml"))
     flt = PotentialFieldSafety(absolute, name="safety-field")
-    flt.setup(StageContext(120.0, _Arm(), None, None))
+    flt.setup(StageContext(120.0, _Arm()))
     assert flt.obstacles == ["box"]
     flt = PotentialFieldSafety(PotentialFieldConfig(scene="table"), name="safety-field")
-    flt.setup(StageContext(120.0, _Arm(), None, None))
+    flt.setup(StageContext(120.0, _Arm()))
     assert flt.obstacles == ["floor", "table", "obstacle"]
 
 
 def test_setup_errors_are_one_line(tmp_path: Path) -> None:
-    context = StageContext(120.0, _Arm(), None, SimContext(tmp_path))
+    context = StageContext(120.0, _Arm(), None, PipelineServices(tmp_path))
     missing = PotentialFieldSafety(PotentialFieldConfig(scene="nowhere.toml"), name="pf")
     with pytest.raises(ConfigurationError, match="cannot read scene") as err:
         missing.setup(context)
@@ -445,7 +444,7 @@ def test_one_step_is_cheap_enough_for_120_hz(tmp_path: Path) -> None:
     hand = ["tool0", "wrist_3_link", "wrist_2_link"]
     adl = make(tmp_path, *adl_scene(), frames=hand)
     table = PotentialFieldSafety(PotentialFieldConfig(scene="table"), name="safety-field")
-    table.setup(StageContext(120.0, _Arm(), None, None))
+    table.setup(StageContext(120.0, _Arm()))
     costs = {"adl x3 points": step_cost(adl), "table x1 point": step_cost(table)}
     print("potential-field-safety step:", {k: f"{v * 1e6:.0f} us" for k, v in costs.items()})
     # 120 Hz leaves 8.3 ms per tick for every stage; the field takes a small slice of it.

@@ -44,6 +44,10 @@ class ArmCapabilities:
     dof: int
     modes: frozenset[CommandMode]
     rate_hz: float
+    #: The frame of the external wrench the arm estimates (`ArmState.wrench`), if any.
+    wrench_frame: str | None = None
+    #: The sensor arrays the arm reports (`ArmState.sensors`), by name.
+    sensors: tuple[str, ...] = ()
 
     def accepts(self, signal: str) -> bool:
         """Whether a command signal can reach this arm (twist always can, through IK)."""

@@ -67,7 +67,11 @@ class SafetySection(_Strict):
     velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
     acceleration_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
     workspace: Workspace | None = None
+    #: s; an interface sample or an arm state older than this stops the arm (default: a
+    #: few periods of the loop or of the device, whichever is longer). Both, like
+    #: `[pipeline] max_command_age`, are capped by the arm's `max_command_hold`.
     max_sample_age: PositiveFloat | None = None
+    max_state_age: PositiveFloat | None = None
 
 
 class RecordSection(_Strict):

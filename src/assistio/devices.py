@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, ValidationError, model_validator
 
@@ -22,6 +22,7 @@ from assistio.errors import ConfigurationError
 __all__ = [
     "DeviceDescription",
     "DeviceInfo",
+    "ImpedanceLimitsSpec",
     "KinematicsSpec",
     "LimitsSpec",
     "available",
@@ -63,6 +64,62 @@ class KinematicsSpec(_Strict):
         return self
 
 
+NonNegativeFloat = Annotated[float, Field(ge=0)]
+
+
+class ImpedanceLimitsSpec(_Strict):
+    """`[limits.impedance]`: what the safety stage lets an impedance command ask for.
+
+    Cartesian values are [x y z rx ry rz] (N/m and N m/rad; N s/m and N m s/rad), joint
+    values one per joint (N m/rad; N m s/rad). A space left out cannot be commanded.
+    Stiffness may change by at most `stiffness_rate` times its maximum per second, so a
+    stiffening arm never snaps to a distant set-point.
+    """
+
+    cartesian_stiffness: list[NonNegativeFloat] | None = Field(None, min_length=6, max_length=6)
+    cartesian_damping: list[tuple[NonNegativeFloat, NonNegativeFloat]] | None = Field(
+        None, min_length=6, max_length=6
+    )
+    setpoint_distance: PositiveFloat | None = None  # m, from the measured tool position
+    setpoint_angle: PositiveFloat | None = None  # rad, from the measured tool orientation
+    joint_stiffness: list[NonNegativeFloat] | None = Field(None, min_length=1)
+    joint_damping: list[tuple[NonNegativeFloat, NonNegativeFloat]] | None = Field(
+        None, min_length=1
+    )
+    joint_setpoint_distance: PositiveFloat | None = None  # rad, from the measured joints
+    stiffness_rate: PositiveFloat
+
+    @model_validator(mode="after")
+    def _complete_spaces(self) -> ImpedanceLimitsSpec:
+        spaces = {
+            "cartesian": ("cartesian_stiffness", "cartesian_damping", "setpoint_distance",
+                          "setpoint_angle"),
+            "joint": ("joint_stiffness", "joint_damping", "joint_setpoint_distance"),
+        }  # fmt: skip
+        for space, keys in spaces.items():
+            given = [k for k in keys if getattr(self, k) is not None]
+            if given and len(given) != len(keys):
+                missing = ", ".join(k for k in keys if k not in given)
+                raise ValueError(f"{space} impedance limits need {missing} as well")
+        if not self.cartesian and not self.joint:
+            raise ValueError("give the cartesian or the joint limits (or both)")
+        for key in ("cartesian_damping", "joint_damping"):
+            for lo, hi in getattr(self, key) or ():
+                if lo > hi:
+                    raise ValueError(f"{key}: each range is [min, max]; got [{lo}, {hi}]")
+        if self.joint and len(self.joint_stiffness or ()) != len(self.joint_damping or ()):
+            raise ValueError("joint_stiffness and joint_damping need one value per joint")
+        return self
+
+    @property
+    def cartesian(self) -> bool:
+        return self.cartesian_stiffness is not None
+
+    @property
+    def joint(self) -> bool:
+        return self.joint_stiffness is not None
+
+
 class LimitsSpec(_Strict):
     joint_velocity: list[PositiveFloat] = Field(min_length=1)
     joint_acceleration: list[PositiveFloat] = Field(min_length=1)
@@ -70,12 +127,19 @@ class LimitsSpec(_Strict):
     cartesian_angular_velocity: PositiveFloat
     cartesian_linear_acceleration: PositiveFloat
     cartesian_angular_acceleration: PositiveFloat
+    #: The longest (s) the arm may keep executing one command, or a pipeline may trust one
+    #: state or sample: a cap on `max_command_age`, `max_sample_age` and `max_state_age`.
+    max_command_hold: PositiveFloat = 0.1
+    impedance: ImpedanceLimitsSpec | None = None
 
     @model_validator(mode="after")
     def _same_joint_count(self) -> LimitsSpec:
         nv, na = len(self.joint_velocity), len(self.joint_acceleration)
         if nv != na:
             raise ValueError(f"joint_velocity has {nv} values but joint_acceleration has {na}")
+        joint = self.impedance.joint_stiffness if self.impedance is not None else None
+        if joint is not None and len(joint) != nv:
+            raise ValueError(f"impedance.joint_stiffness has {len(joint)} values for {nv} joints")
         return self
 
 

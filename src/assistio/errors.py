@@ -37,3 +37,7 @@ class DeviceFault(AssistioError):
 
 class SafetyStop(AssistioError):
     """The safety stage stopped the arm and the run cannot continue."""
+
+
+class ContractViolation(AssistioError):
+    """A plugin broke what it declared, e.g. a filter changed a signal it does not write."""

@@ -3,22 +3,13 @@
 from __future__ import annotations
 
 from abc import abstractmethod
-from dataclasses import dataclass
 from typing import ClassVar
 
+from assistio.context import ArmView, InterfaceView, PipelineServices, StageContext
 from assistio.frame import Frame
 from assistio.plugin import Plugin, PluginConfig
-from assistio.sim import SimContext
 
-
-@dataclass(frozen=True, slots=True)
-class StageContext:
-    """What a filter may know about the pipeline it runs in, given once before the run."""
-
-    rate_hz: float
-    arm: object  # assistio.arm.Arm, typed loosely to keep filters importable without it
-    interface: object  # assistio.interface.Interface
-    sim: SimContext | None = None
+__all__ = ["ArmView", "Filter", "InterfaceView", "PipelineServices", "StageContext"]
 
 
 class Filter(Plugin):
@@ -26,7 +17,10 @@ class Filter(Plugin):
 
     #: Signals the filter needs upstream (see assistio.frame.STANDARD_SIGNALS).
     reads: ClassVar[tuple[str, ...]] = ()
-    #: Signals the filter sets.
+    #: Signals the filter sets; changing any other is an error. A signal an earlier stage
+    #: already writes may only be written by a filter that reads it too (it modifies it),
+    #: so two stages never race for one command, as claimed command interfaces in
+    #: ros2_control.
     writes: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, config: PluginConfig, *, name: str) -> None:

@@ -13,11 +13,20 @@ from assistio.messages import (
     InterfaceAction,
     InterfaceSample,
     JointCommand,
+    Sensors,
+    TrackedPose,
     Twist,
+    World,
+    Wrench,
 )
 
 #: Signals a frame carries as attributes; filters may also exchange others through `data`.
-STANDARD_SIGNALS = ("sample", "state", "action", "twist", "joint", "impedance", "gripper")
+STANDARD_SIGNALS = (
+    "sample", "state", "pose", "wrench", "sensors", "world",
+    "action", "twist", "joint", "impedance", "gripper",
+)  # fmt: skip
+#: What the devices measured: the safety stage checks them, so no filter may replace them.
+INPUT_SIGNALS = ("sample", "state")
 #: The signals that make up a command to the arm.
 COMMAND_SIGNALS = ("twist", "joint", "impedance", "gripper")
 
@@ -26,14 +35,19 @@ COMMAND_SIGNALS = ("twist", "joint", "impedance", "gripper")
 class Frame:
     """One tick: time, the interface sample, the arm state and the command being built.
 
-    Filters read and write the signals they declare; `annotations[filter]` holds what a
-    filter wants recorded (entropy, mode, goal weights, ...).
+    The runner fills `pose` from the sample and `wrench` and `sensors` from the arm state
+    when the devices measure them; filters read and write the signals they declare;
+    `annotations[filter]` holds what a filter wants recorded (entropy, mode, goal weights).
     """
 
     t: float
     tick: int
     sample: InterfaceSample | None = None
     state: ArmState | None = None
+    pose: TrackedPose | None = None
+    wrench: Wrench | None = None
+    sensors: Sensors | None = None
+    world: World | None = None
     action: InterfaceAction | None = None
     twist: Twist | None = None
     joint: JointCommand | None = None
@@ -41,6 +55,17 @@ class Frame:
     gripper: GripperCommand | None = None
     data: dict[str, Any] = field(default_factory=dict)
     annotations: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, t: float, tick: int, sample: InterfaceSample | None,
+           state: ArmState | None) -> Frame:  # fmt: skip
+        """A tick's frame with what the devices measured filled in."""
+        return cls(
+            t, tick, sample, state,
+            pose=sample.pose if sample is not None else None,
+            wrench=state.wrench if state is not None else None,
+            sensors=state.sensors or None if state is not None else None,
+        )  # fmt: skip
 
     def get(self, signal: str) -> Any:
         if signal in STANDARD_SIGNALS:
@@ -52,6 +77,21 @@ class Frame:
             setattr(self, signal, value)
         else:
             self.data[signal] = value
+
+    def snapshot(self) -> tuple[Any, ...]:
+        """Every signal's current value, to find what a stage changed (compared by identity)."""
+        values = tuple(getattr(self, s) for s in STANDARD_SIGNALS)
+        return values + tuple(self.data.items()) if self.data else values
+
+    def changed_since(self, snapshot: tuple[Any, ...]) -> list[str]:
+        """The signals whose value is not the same object as in `snapshot`."""
+        changed = [s for s, old in zip(STANDARD_SIGNALS, snapshot, strict=False)
+                   if getattr(self, s) is not old]  # fmt: skip
+        before = dict(snapshot[len(STANDARD_SIGNALS):])
+        if before or self.data:
+            changed += [k for k in before.keys() | self.data.keys()
+                        if before.get(k) is not self.data.get(k)]  # fmt: skip
+        return changed
 
     def annotate(self, stage: str, **values: Any) -> None:
         self.annotations.setdefault(stage, {}).update(values)

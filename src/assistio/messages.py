@@ -6,6 +6,7 @@ so the safety stage can tell a fresh command from a stale one.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, Literal
@@ -28,6 +29,30 @@ class Pose:
 
 
 @dataclass(frozen=True, slots=True)
+class TrackedPose:
+    """A tracked device's pose (e.g. a VR controller) with its velocity and validity.
+
+    `valid` is False while tracking is lost: the pose is then the last known one and must
+    not be followed; the safety stage stops the arm on it.
+    """
+
+    t: float
+    pose: Pose
+    valid: bool = True
+    linear_velocity: Vector | None = None  # m/s, in the same frame as the pose
+    angular_velocity: Vector | None = None  # rad/s
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "t": self.t,
+            **self.pose.to_json(),
+            "valid": self.valid,
+            "linear_velocity": self.linear_velocity,
+            "angular_velocity": self.angular_velocity,
+        }
+
+
+@dataclass(frozen=True, slots=True)
 class InterfaceSample:
     """One reading of an interface: raw channels (ρ), buttons and an optional tracked pose."""
 
@@ -35,7 +60,7 @@ class InterfaceSample:
     seq: int
     channels: Vector
     buttons: tuple[bool, ...] = ()
-    pose: Pose | None = None
+    pose: TrackedPose | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -134,16 +159,120 @@ class GripperCommand:
 
 
 @dataclass(frozen=True, slots=True)
+class Wrench:
+    """A force (N) and torque (N m), [fx fy fz tx ty tz], acting at the named frame.
+
+    Hands-on guidance and external-force estimates (the LWR4+'s estExtTcpFT) both use it;
+    the frame name says where, e.g. the arm's tool frame, expressed in its base frame.
+    """
+
+    t: float
+    values: Vector
+    frame: str
+
+    @property
+    def force(self) -> Vector:
+        return self.values[:3]
+
+    @property
+    def torque(self) -> Vector:
+        return self.values[3:]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"t": self.t, "frame": self.frame, "values": self.values}
+
+
+SensorKind = Literal["proximity", "contact"]
+
+
+@dataclass(frozen=True, slots=True)
+class SensorArray:
+    """One named array of sensors: proximity distances (m) or on/off contact taxels (0/1).
+
+    A proximity sensor that sees nothing reports its range, so every value is finite.
+    """
+
+    t: float
+    kind: SensorKind
+    names: tuple[str, ...]
+    values: Vector
+    ranges: Vector | None = None  # proximity only: each sensor's maximum distance (m)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "t": self.t,
+            "kind": self.kind,
+            "names": list(self.names),
+            "values": self.values,
+            "ranges": self.ranges,
+        }
+
+
+#: The sensor arrays of one tick, by array name.
+Sensors = Mapping[str, SensorArray]
+
+
+def sensors_to_json(sensors: Sensors) -> dict[str, Any]:
+    return {name: array.to_json() for name, array in sensors.items()}
+
+
+@dataclass(frozen=True, slots=True)
+class WorldObject:
+    """An object the arm must know about: a primitive shape at a pose in the arm base frame.
+
+    `shape` is "box" (size: full edges x, y, z), "sphere" (size: radius), "cylinder"
+    (size: radius, length along z) or "plane" (size: normal; the pose's position on it).
+    """
+
+    name: str
+    shape: Literal["box", "sphere", "cylinder", "plane"]
+    size: tuple[float, ...]
+    pose: Pose
+
+    def to_json(self) -> dict[str, Any]:
+        return {"name": self.name, "shape": self.shape, "size": list(self.size),
+                **self.pose.to_json()}  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class Goal:
+    """A place the person may be reaching for (shared autonomy infers which)."""
+
+    name: str
+    pose: Pose
+
+    def to_json(self) -> dict[str, Any]:
+        return {"name": self.name, **self.pose.to_json()}
+
+
+@dataclass(frozen=True, slots=True)
+class World:
+    """What a tick knows of the surroundings: candidate goals and objects to avoid."""
+
+    t: float
+    goals: tuple[Goal, ...] = ()
+    objects: tuple[WorldObject, ...] = ()
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "t": self.t,
+            "goals": [g.to_json() for g in self.goals],
+            "objects": [o.to_json() for o in self.objects],
+        }
+
+
+@dataclass(frozen=True, slots=True)
 class ArmState:
-    """What an arm measured: joints, torques, external wrench and gripper when known."""
+    """What an arm measured: joints, torques, external wrench, sensors and gripper when known."""
 
     t: float
     q: Vector
     dq: Vector
     tau: Vector | None = None
-    wrench: Vector | None = None
+    wrench: Wrench | None = None
     gripper: float | None = None
     faults: tuple[str, ...] = ()
+    sensors: Sensors = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -151,9 +280,10 @@ class ArmState:
             "q": self.q,
             "dq": self.dq,
             "tau": self.tau,
-            "wrench": self.wrench,
+            "wrench": self.wrench.to_json() if self.wrench is not None else None,
             "gripper": self.gripper,
             "faults": list(self.faults),
+            "sensors": sensors_to_json(self.sensors) if self.sensors else None,
         }
 
 
@@ -192,13 +322,20 @@ class ArmCommand:
 __all__ = [
     "ArmCommand",
     "ArmState",
+    "Goal",
     "GripperCommand",
     "ImpedanceCommand",
     "InterfaceAction",
     "InterfaceSample",
     "JointCommand",
     "Pose",
+    "SensorArray",
+    "Sensors",
     "SipPuff",
+    "TrackedPose",
     "Twist",
     "Vector",
+    "World",
+    "WorldObject",
+    "Wrench",
 ]

@@ -22,14 +22,16 @@ from typing import Any
 from assistio import __version__, clock, schemas
 from assistio.arm import Arm
 from assistio.config import PipelineConfig
-from assistio.errors import AssistioError
+from assistio.context import ArmView, InterfaceView, PipelineServices, StageContext
+from assistio.errors import AssistioError, ContractViolation
 from assistio.faults import FaultMonitor
-from assistio.filter import Filter, StageContext
+from assistio.filter import Filter
 from assistio.frame import Frame
 from assistio.interface import Interface
 from assistio.lifecycle import State
 from assistio.messages import ArmCommand
 from assistio.pipeline import (
+    ChainReport,
     check_chain,
     make_arm,
     make_filters,
@@ -99,12 +101,13 @@ class Runner:
         self.sims: list[Simulator] = []
         self.recorder: Recorder | None = None
         self.timer = CycleTimer(config.pipeline.period)
+        self.report: ChainReport | None = None
         #: Turns taken by the run's threads, when it ran on a simulated clock.
         self.simulated_handoffs = 0
 
     # Public ------------------------------------------------------------------
     def run(self) -> RunResult:
-        check_chain(self.config)
+        self.report = check_chain(self.config)
         if self.config.pipeline.clock == "simulated":
             with clock.use(clock.SimulatedClock()) as sim_clock:
                 result = self._run()
@@ -163,27 +166,32 @@ class Runner:
             require_simulated_clock(config, self.interface, self.arm, self.sims, self.filters)
         self.interface.configure()
         self.arm.configure()
+        assert self.report is not None
+        ages = self.report.ages
         self.safety = SafetyStage(
             self.arm.capabilities,
             self.arm.description,
             self.arm.kinematics,
             config.safety,
             period=config.pipeline.period,
-            max_command_age=config.pipeline.command_age_limit,
-            # An interface slower than the loop holds each sample for a while.
-            max_sample_age=max(
-                config.pipeline.command_age_limit, 3.0 / self.interface.info.rate_hz
-            ),
+            max_command_age=ages.command,
+            max_sample_age=ages.sample,
+            max_state_age=ages.state,
         )
-        context = StageContext(config.pipeline.rate, self.arm, self.interface, self.sim_context)
-        self._writes: list[tuple[Filter, tuple[str, ...]]] = []
+        # Filters see the devices through read-only views, never the drivers themselves.
+        self.arm_view = ArmView(self.arm)
+        services = PipelineServices(config.base_dir, self.sim_context.display)
+        context = StageContext(
+            config.pipeline.rate, self.arm_view, InterfaceView(self.interface), services
+        )
+        self._writes: list[tuple[Filter, frozenset[str]]] = []
         for stage, flt in zip(config.filters, self.filters, strict=True):
             flt.setup(context)
             flt.reset()
-            self._writes.append((flt, stage.cls.ports(stage.options)[1]))
+            self._writes.append((flt, frozenset(stage.cls.ports(stage.options)[1])))
         if self.record_path is not None:
             self._open_recorder(self.record_path)
-        self.arm.command_timeout = config.pipeline.command_age_limit
+        self.arm.command_timeout = ages.command
         self.interface.activate()
         self.arm.activate()
         self.safety.reset()
@@ -238,7 +246,9 @@ class Runner:
         assert self.interface is not None and self.arm is not None
         interface, arm, safety, timer = self.interface, self.arm, self.safety, self.timer
         sims, writes, recorder = self.sims, self._writes, self.recorder
-        stall_limit = self.config.pipeline.command_age_limit
+        arm_view = self.arm_view
+        devices = {"sample": interface.name, "state": arm.name}
+        stall_limit = safety.max_command_age
         end = None
         next_status = 0.0
         start = timer.start()
@@ -256,19 +266,26 @@ class Runner:
                     f"{stall_limit:.3f} s are dropped",
                     None,
                 )
-            frame = Frame(t, tick, interface.read(), arm.read())
-            producers: dict[str, str] = {}
+            frame = Frame.of(t, tick, interface.read(), arm.read())
+            arm_view._update(frame.state)
+            producers = dict(devices)
             stages: dict[str, dict[str, Any]] | None = {} if recorder else None
             for flt, outputs in writes:
-                before = [frame.get(s) for s in outputs]
+                before = frame.snapshot()
                 flt.step(frame)
-                for signal_name, old in zip(outputs, before, strict=True):
-                    value = frame.get(signal_name)
-                    if value is not old:
-                        producers[signal_name] = flt.name
-                        if stages is not None:
-                            changed = stages.setdefault(flt.name, {})
-                            changed[signal_name] = value.to_json() if value is not None else None
+                for signal_name in frame.changed_since(before):
+                    if signal_name not in outputs:
+                        raise ContractViolation(
+                            f"filter {flt.name} changed {signal_name}, which it does not "
+                            f"declare in its writes ({', '.join(sorted(outputs)) or 'none'})"
+                        )
+                    producers[signal_name] = flt.name
+                    if stages is not None:
+                        value = frame.get(signal_name)
+                        changed = stages.setdefault(flt.name, {})
+                        changed[signal_name] = (
+                            value.to_json() if hasattr(value, "to_json") else value
+                        )
             now = clock.now()
             command, event = safety.step(frame, now, producers)
             if event is not None:

@@ -1,31 +1,50 @@
 """The safety stage: always last in a pipeline, and not removable.
 
-It turns whatever the filters built into a command the arm may execute: non-finite
-values and stale commands become a stop, velocities and accelerations are clamped to
-the arm's limits from `devices/`, and the tool point is kept inside an optional
-workspace box. Stale commands are dropped, never queued or replayed.
+It trusts nothing it did not check. Every message it relies on (the arm state, the
+interface sample, each command) must have a finite timestamp that is neither in the future
+nor older than its limit, finite values and the shape the arm needs; anything else becomes
+a stop, with an event naming the stage that produced it, and never an exception. What
+passes is limited: joint and Cartesian velocities and accelerations to the arm's limits
+from `devices/`, the tool point to an optional workspace box, impedance to the
+description's stiffness, damping, set-point distance and stiffness-rate limits. Every
+command leaves stamped with the time of this tick. Stale commands are dropped, never
+queued or replayed.
+
+Accelerations are limited against the previous tick's command, which is seeded from the
+measured velocity at activation and after every stop, so a command from rest (or from a
+motion the arm is still finishing) ramps from what the arm is really doing.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from assistio.arm import ArmCapabilities, CommandMode
 from assistio.config import SafetySection
-from assistio.devices import DeviceDescription
-from assistio.frame import Frame
+from assistio.devices import DeviceDescription, ImpedanceLimitsSpec
+from assistio.frame import COMMAND_SIGNALS, Frame
 from assistio.kinematics import KinematicModel
 from assistio.messages import (
     ArmCommand,
     ArmState,
     GripperCommand,
+    ImpedanceCommand,
+    InterfaceSample,
     JointCommand,
     Twist,
     Vector,
 )
+
+#: What a stop is for: the `kind` of its `SafetyEvent`.
+STOP_KINDS = (
+    "no-state", "stale-state", "stale-sample", "stale-command", "bad-timestamp",
+    "non-finite", "bad-shape", "bad-command", "tracking-lost",
+)  # fmt: skip
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,15 +52,32 @@ class SafetyEvent:
     """Something the safety stage did that the log and the status line should show."""
 
     t: float
-    kind: str  # "non-finite" | "stale-command" | "stale-sample" | "no-state"
+    kind: str  # one of STOP_KINDS
     message: str
     source: str | None = None
 
 
-def _finite(values: Vector | None) -> bool:
+@dataclass(frozen=True, slots=True)
+class AgeLimits:
+    """The oldest (s) a command, an interface sample and an arm state may be and still count."""
+
+    command: float
+    sample: float
+    state: float
+
+
+class _Refused(Exception):
+    """A check failed: the tick becomes a stop of this kind, blamed on `source`."""
+
+    def __init__(self, kind: str, message: str, source: str | None) -> None:
+        super().__init__(message)
+        self.kind, self.message, self.source = kind, message, source
+
+
+def _finite(values: Vector) -> bool:
     # One C call: the sum is non-finite when any element is (or the values are absurd,
     # beyond 1e308, which deserves a stop as much).
-    return values is None or math.isfinite(values.sum())
+    return math.isfinite(values.sum())
 
 
 def _scale_to_norm(v: Vector, limit: float) -> Vector:
@@ -56,8 +92,41 @@ def _scale_to_box(v: Vector, limit: Vector) -> Vector:
     return v / ratio if ratio > 1.0 else v
 
 
+def _check_time(t: Any, now: float, limit: float, what: str, kind: str,
+                source: str | None) -> None:  # fmt: skip
+    """Fresh means a finite `t` with 0 <= now - t <= limit."""
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise _Refused("bad-timestamp", f"{what} from {source} has no timestamp", source) from None
+    if not math.isfinite(t):
+        raise _Refused("bad-timestamp", f"{what} from {source} has timestamp {t}", source)
+    age = now - t
+    if age < 0.0:
+        raise _Refused("bad-timestamp",
+                       f"{what} from {source} is stamped {-age:.3f} s in the future", source)
+    if age > limit:
+        raise _Refused(kind, f"{what} from {source} is {age:.3f} s old (limit {limit:.3f} s)",
+                       source)  # fmt: skip
+
+
+def _check_vector(values: Any, size: int | None, what: str, source: str | None) -> Vector:
+    """`values` as a finite float vector of `size` (any length when None)."""
+    try:
+        v = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise _Refused("bad-shape", f"{what} from {source} is not numeric", source) from None
+    if v.ndim != 1 or (size is not None and v.shape[0] != size):
+        wanted = f"{size} values" if size is not None else "a vector"
+        raise _Refused("bad-shape", f"{what} from {source} has shape {v.shape}, not {wanted}",
+                       source)  # fmt: skip
+    if not _finite(v):
+        raise _Refused("non-finite", f"non-finite {what} from {source}", source)
+    return v
+
+
 class SafetyStage:
-    """Clamp, validate and age-check the command of one tick."""
+    """Check, clamp and age-check the command of one tick."""
 
     def __init__(
         self,
@@ -69,6 +138,7 @@ class SafetyStage:
         period: float,
         max_command_age: float,
         max_sample_age: float | None = None,
+        max_state_age: float | None = None,
     ) -> None:
         limits = description.limits
         if limits is None:
@@ -76,8 +146,11 @@ class SafetyStage:
         self.capabilities = capabilities
         self.kinematics = kinematics
         self.period = period
-        self.max_command_age = max_command_age
-        self.max_sample_age = config.max_sample_age or max_sample_age or max_command_age
+        self.ages = AgeLimits(
+            command=max_command_age,
+            sample=config.max_sample_age or max_sample_age or max_command_age,
+            state=config.max_state_age or max_state_age or max_command_age,
+        )
         vs, acs = config.velocity_scale, config.acceleration_scale
         self.joint_velocity = np.asarray(limits.joint_velocity, dtype=float) * vs
         self.joint_acceleration = np.asarray(limits.joint_acceleration, dtype=float) * acs
@@ -85,16 +158,34 @@ class SafetyStage:
         self.angular_velocity = limits.cartesian_angular_velocity * vs
         self.linear_acceleration = limits.cartesian_linear_acceleration * acs
         self.angular_acceleration = limits.cartesian_angular_acceleration * acs
+        self.impedance: ImpedanceLimitsSpec | None = limits.impedance
         self.workspace = (
             (np.asarray(config.workspace.min), np.asarray(config.workspace.max))
             if config.workspace
             else None
         )
+        self._dof = capabilities.dof
         self._native_twist = CommandMode.TWIST in capabilities.modes
+        self._impedance_spaces = {
+            space for space, mode in (("cartesian", CommandMode.CARTESIAN_IMPEDANCE),
+                                      ("joint", CommandMode.JOINT_IMPEDANCE))
+            if mode in capabilities.modes
+        }  # fmt: skip
         self._last_twist = np.zeros(6)
-        self._last_joint = np.zeros(capabilities.dof)
+        self._last_joint = np.zeros(self._dof)
+        self._last_mode: str | None = None  # "twist" or "joint": which reference is current
+        self._stiffness: dict[str, Vector] = {}
+        self._seeded = False
         self._last_t: float | None = None
         self._stopped_for: str | None = None
+
+    @property
+    def max_command_age(self) -> float:
+        return self.ages.command
+
+    @property
+    def max_sample_age(self) -> float:
+        return self.ages.sample
 
     @property
     def stopped_for(self) -> str | None:
@@ -102,9 +193,8 @@ class SafetyStage:
         return self._stopped_for
 
     def reset(self) -> None:
-        """Start from rest: the first command after activation is acceleration-limited."""
-        self._last_twist[:] = 0.0
-        self._last_joint[:] = 0.0
+        """Start from what the arm measures: the first command after activation ramps."""
+        self._seeded = False
         self._last_t = None
         self._stopped_for = None
 
@@ -112,88 +202,144 @@ class SafetyStage:
         self, frame: Frame, now: float, producers: dict[str, str]
     ) -> tuple[ArmCommand, SafetyEvent | None]:
         """The command to send, and an event when a stop starts (not while it lasts)."""
-        reason = self._stop_reason(frame, now, producers)
-        if reason is not None:
-            kind, message, source = reason
-            self._last_twist[:] = 0.0
-            self._last_joint[:] = 0.0
-            self._last_t = now
-            event = None
-            if self._stopped_for != kind:
-                event = SafetyEvent(now, kind, message, source)
-            self._stopped_for = kind
-            return ArmCommand.stop_now(now, self.capabilities.dof, message), event
-        self._stopped_for = None
-        dt = self.period if self._last_t is None else min(max(now - self._last_t, 1e-4), 0.1)
+        try:
+            state = self._check(frame, now, producers)
+            dt = self.period if self._last_t is None else min(max(now - self._last_t, 1e-4), 0.1)
+            if not self._seeded:
+                self._seed(state)
+            command = self._limit(frame, state, now, dt)
+        except _Refused as refused:
+            return self._stop(now, refused)
         self._last_t = now
-        return self._limit(frame, frame.state, now, dt), None  # type: ignore[arg-type]
+        self._stopped_for = None
+        return command, None
+
+    def _stop(self, now: float, refused: _Refused) -> tuple[ArmCommand, SafetyEvent | None]:
+        self._seeded = False  # the next command ramps from what the arm then measures
+        self._last_t = now
+        event = None
+        if self._stopped_for != refused.kind:
+            event = SafetyEvent(now, refused.kind, refused.message, refused.source)
+        self._stopped_for = refused.kind
+        return ArmCommand.stop_now(now, self._dof, refused.message), event
 
     # Checks ----------------------------------------------------------------
-    def _stop_reason(
-        self, frame: Frame, now: float, producers: dict[str, str]
-    ) -> tuple[str, str, str | None] | None:
-        if frame.state is None:
-            return "no-state", "no arm state this tick", None
-        sample = frame.sample
-        if sample is not None and now - sample.t > self.max_sample_age:
-            age = now - sample.t
-            return (
-                "stale-sample",
-                f"interface sample is {age:.3f} s old (limit {self.max_sample_age:.3f} s)",
-                "interface",
-            )
-        for signal in ("twist", "joint", "impedance", "gripper"):
+    def _check(self, frame: Frame, now: float, producers: dict[str, str]) -> ArmState:
+        state = frame.state
+        arm = producers.get("state", "the arm")
+        if state is None:
+            raise _Refused("no-state", "no arm state this tick", arm)
+        self._check_state(state, now, arm)
+        if frame.sample is not None:
+            self._check_sample(frame.sample, now, producers.get("sample", "the interface"))
+        for signal in COMMAND_SIGNALS:
             part = getattr(frame, signal)
-            if part is None:
-                continue
-            source = producers.get(signal)
-            if not self._part_finite(part):
-                return "non-finite", f"non-finite {signal} from {source or 'unknown'}", source
-            age = now - part.t
-            if age > self.max_command_age:
-                return (
-                    "stale-command",
-                    f"{signal} from {source or 'unknown'} is {age:.3f} s old "
-                    f"(limit {self.max_command_age:.3f} s)",
-                    source,
-                )
-        return None
+            if part is not None:
+                source = producers.get(signal, "an unknown stage")
+                _check_time(getattr(part, "t", None), now, self.ages.command, signal,
+                            "stale-command", source)  # fmt: skip
+                self._check_command(signal, part, source)
+        return state
 
-    @staticmethod
-    def _part_finite(part: object) -> bool:
+    def _check_state(self, state: ArmState, now: float, arm: str) -> None:
+        _check_time(state.t, now, self.ages.state, "arm state", "stale-state", arm)
+        _check_vector(state.q, self._dof, "joint positions", arm)
+        _check_vector(state.dq, self._dof, "joint velocities", arm)
+        if state.tau is not None:
+            _check_vector(state.tau, self._dof, "joint torques", arm)
+        if state.wrench is not None:
+            _check_vector(state.wrench.values, 6, "wrench", arm)
+        for name, array in state.sensors.items():
+            _check_vector(array.values, len(array.names), f"sensors {name!r}", arm)
+
+    def _check_sample(self, sample: InterfaceSample, now: float, source: str) -> None:
+        _check_time(sample.t, now, self.ages.sample, "interface sample", "stale-sample", source)
+        _check_vector(sample.channels, None, "interface channels", source)
+        tracked = sample.pose
+        if tracked is not None:
+            if not tracked.valid:
+                raise _Refused("tracking-lost", f"{source} lost tracking", source)
+            _check_vector(tracked.pose.position, 3, "tracked position", source)
+            _check_vector(tracked.pose.orientation, 4, "tracked orientation", source)
+
+    def _check_command(self, signal: str, part: Any, source: str) -> None:
         if isinstance(part, GripperCommand):
-            return math.isfinite(part.velocity)
-        return all(
-            _finite(getattr(part, attr, None))
-            for attr in ("values", "setpoint", "stiffness", "damping")
-        )
+            if not math.isfinite(part.velocity):
+                raise _Refused("non-finite", f"non-finite gripper from {source}", source)
+        elif isinstance(part, Twist):
+            _check_vector(part.values, 6, "twist", source)
+        elif isinstance(part, JointCommand):
+            if part.mode not in ("velocity", "position"):
+                raise _Refused("bad-command", f"joint command from {source} has unknown mode "
+                               f"{part.mode!r}", source)  # fmt: skip
+            _check_vector(part.values, self._dof, f"joint {part.mode}", source)
+        elif isinstance(part, ImpedanceCommand):
+            self._check_impedance(part, source)
+        else:
+            raise _Refused("bad-command", f"{signal} from {source} is a "
+                           f"{type(part).__name__}", source)  # fmt: skip
+
+    def _check_impedance(self, part: ImpedanceCommand, source: str) -> None:
+        if part.space not in ("cartesian", "joint"):
+            raise _Refused("bad-command", f"impedance from {source} has unknown space "
+                           f"{part.space!r}", source)  # fmt: skip
+        size = 6 if part.space == "cartesian" else self._dof
+        for attr in ("setpoint", "stiffness", "damping"):
+            _check_vector(getattr(part, attr), size, f"impedance {attr}", source)
+        limits = self.impedance
+        if part.space in self._impedance_spaces and (
+            limits is None or not getattr(limits, part.space)
+        ):
+            raise _Refused("bad-command", f"{part.space} impedance from {source}: the arm's "
+                           "description has no limits for it", source)  # fmt: skip
 
     # Limits ----------------------------------------------------------------
+    def _seed(self, state: ArmState) -> None:
+        """Take the measured motion as the reference the next command ramps from."""
+        dq = np.asarray(state.dq, dtype=float)
+        self._last_joint[:] = dq
+        self._last_twist[:] = self.kinematics.jacobian(state.q) @ dq
+        self._last_mode = None
+        self._stiffness.clear()
+        self._seeded = True
+
     def _limit(self, frame: Frame, state: ArmState, now: float, dt: float) -> ArmCommand:
-        out = ArmCommand(impedance=frame.impedance)
+        out = ArmCommand()
         if frame.gripper is not None:
             out.gripper = GripperCommand(now, float(np.clip(frame.gripper.velocity, -1.0, 1.0)))
-        if frame.joint is not None and frame.joint.mode == "position":
-            out.joint = self._limit_joint_position(frame.joint, state, now, dt)
-        elif frame.joint is not None:
-            out.joint = JointCommand(now, self._limit_joint_velocity(frame.joint.values, state, dt))
+        if frame.impedance is not None and frame.impedance.space in self._impedance_spaces:
+            out.impedance = self._limit_impedance(frame.impedance, state, now, dt)
+        if frame.joint is not None:
+            self._switch_reference("joint", state)
+            if frame.joint.mode == "position":
+                out.joint = self._limit_joint_position(frame.joint, state, now, dt)
+            else:
+                dq = self._limit_joint_velocity(np.asarray(frame.joint.values, float), state, dt)
+                out.joint = JointCommand(now, dq)
         elif frame.twist is not None:
-            twist = self._limit_twist(frame.twist.values, state, dt)
+            self._switch_reference("twist", state)
+            twist = self._limit_twist(np.asarray(frame.twist.values, dtype=float), state, dt)
             if self._native_twist:
                 out.twist = Twist(now, twist)
-            else:
+            else:  # both references stay current: the twist's and its joint velocities'
                 dq = self.kinematics.twist_to_joint_velocity(
                     state.q, twist, dt, velocity_limit=self.joint_velocity
                 )
                 out.joint = JointCommand(now, self._limit_joint_velocity(dq, state, dt))
-        if frame.twist is None or frame.joint is not None:
-            self._last_twist[:] = 0.0
-        if out.joint is None or out.joint.mode == "position":
-            self._last_joint[:] = 0.0
         return out
 
+    def _switch_reference(self, mode: str, state: ArmState) -> None:
+        """Carry the current motion over when the command changes space (joint <-> twist)."""
+        if self._last_mode == mode:
+            return
+        if mode == "twist" and self._last_mode == "joint":
+            self._last_twist[:] = self.kinematics.jacobian(state.q) @ self._last_joint
+        elif mode == "joint" and self._last_mode == "twist" and self._native_twist:
+            self._last_joint[:] = state.dq
+        self._last_mode = mode
+
     def _limit_twist(self, twist: Vector, state: ArmState, dt: float) -> Vector:
-        v = np.array(twist, dtype=float)
+        v = twist.copy()
         v[:3] = _scale_to_norm(v[:3], self.linear_velocity)
         v[3:] = _scale_to_norm(v[3:], self.angular_velocity)
         prev = self._last_twist
@@ -206,9 +352,7 @@ class SafetyStage:
         return v
 
     def _limit_joint_velocity(self, dq: Vector, state: ArmState, dt: float) -> Vector:
-        dq = _scale_to_box(np.asarray(dq, dtype=float), self.joint_velocity)
-        prev = self._last_joint
-        dq = prev + _scale_to_box(dq - prev, self.joint_acceleration * dt)
+        dq = self._accelerate(_scale_to_box(dq, self.joint_velocity), dt)
         # Never push a joint further past its position limit.
         kin = self.kinematics
         q_next = state.q + dq * dt
@@ -225,14 +369,69 @@ class SafetyStage:
     def _limit_joint_position(
         self, command: JointCommand, state: ArmState, now: float, dt: float
     ) -> JointCommand:
+        """A position target is reached at most at the velocity and acceleration limits."""
         kin = self.kinematics
-        target = np.clip(command.values, kin.lower, kin.upper)
-        step = _scale_to_box(target - state.q, self.joint_velocity * dt)
+        target = np.clip(np.asarray(command.values, dtype=float), kin.lower, kin.upper)
+        velocity = self._accelerate(_scale_to_box((target - state.q) / dt, self.joint_velocity),
+                                    dt)  # fmt: skip
         if self.workspace is not None:
             position = kin.forward(state.q).translation
-            linear = kin.jacobian(state.q)[:3] @ (step / dt)
-            step = step * self._workspace_scale(position, linear, dt)
-        return JointCommand(now, state.q + step, mode="position")
+            linear = kin.jacobian(state.q)[:3] @ velocity
+            velocity = velocity * self._workspace_scale(position, linear, dt)
+        self._last_joint[:] = velocity
+        return JointCommand(now, state.q + velocity * dt, mode="position")
+
+    def _accelerate(self, dq: Vector, dt: float) -> Vector:
+        """`dq` reached from the previous joint velocity within the acceleration limit."""
+        prev = self._last_joint
+        return prev + _scale_to_box(dq - prev, self.joint_acceleration * dt)
+
+    def _limit_impedance(
+        self, command: ImpedanceCommand, state: ArmState, now: float, dt: float
+    ) -> ImpedanceCommand:
+        """Stiffness and damping into the description's ranges, stiffness at its rate, and
+        the set-point within reach of the measured pose."""
+        limits = self.impedance
+        assert limits is not None  # _check_impedance refused the command otherwise
+        space = command.space
+        if space == "cartesian":
+            k_max = np.asarray(limits.cartesian_stiffness, dtype=float)
+            damping = np.asarray(limits.cartesian_damping, dtype=float)
+            setpoint = self._near_tool(np.asarray(command.setpoint, dtype=float), state, limits)
+        else:
+            k_max = np.asarray(limits.joint_stiffness, dtype=float)
+            damping = np.asarray(limits.joint_damping, dtype=float)
+            reach = limits.joint_setpoint_distance
+            assert reach is not None
+            setpoint = np.clip(np.asarray(command.setpoint, dtype=float), state.q - reach,
+                               state.q + reach)  # fmt: skip
+        stiffness = np.clip(np.asarray(command.stiffness, dtype=float), 0.0, k_max)
+        previous = self._stiffness.get(space, np.zeros_like(k_max))
+        step = limits.stiffness_rate * k_max * dt
+        stiffness = previous + np.clip(stiffness - previous, -step, step)
+        self._stiffness[space] = stiffness
+        return ImpedanceCommand(
+            now,
+            setpoint,
+            stiffness,
+            np.clip(np.asarray(command.damping, dtype=float), damping[:, 0], damping[:, 1]),
+            space=space,
+        )
+
+    def _near_tool(self, setpoint: Vector, state: ArmState, limits: ImpedanceLimitsSpec) -> Vector:
+        """A Cartesian set-point [x y z rx ry rz] moved towards the measured tool pose until
+        it is within the distance and angle limits."""
+        assert limits.setpoint_distance is not None and limits.setpoint_angle is not None
+        tool = self.kinematics.forward(state.q)
+        out = setpoint.copy()
+        out[:3] = tool.translation + _scale_to_norm(setpoint[:3] - tool.translation,
+                                                    limits.setpoint_distance)  # fmt: skip
+        error = pin.log3(tool.rotation.T @ pin.exp3(setpoint[3:]))
+        angle = float(np.linalg.norm(error))
+        if angle > limits.setpoint_angle:
+            rotation = tool.rotation @ pin.exp3(error * (limits.setpoint_angle / angle))
+            out[3:] = pin.log3(rotation)
+        return out
 
     def _workspace_scale(self, position: Vector, linear: Vector, dt: float) -> float:
         """Largest s in [0, 1] so that position + s * linear * dt stays in the box.

@@ -12,7 +12,6 @@ Inference is numpy (`usermodel.runtime`): torch is needed only to train.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import numpy as np
@@ -62,7 +61,7 @@ class InterfaceAwareMap(Filter):
 
     def setup(self, context: StageContext) -> None:
         config: InterfaceAwareMapConfig = self.config  # type: ignore[assignment]
-        path = context.sim.resolve(config.model) if context.sim else Path(config.model)
+        path = context.services.resolve(config.model)
         self._model = UserModel.load(path)
         self._stream = self._model.stream()
         self.epsilon = config.epsilon if config.epsilon is not None else self._model.epsilon

@@ -61,7 +61,7 @@ class ModalControl(Filter):
         self.reset()
 
     def setup(self, context: StageContext) -> None:
-        self._board = context.sim.display if context.sim is not None else None
+        self._board = context.services.display
 
     def reset(self) -> None:
         self.mode_index = self._start

@@ -33,11 +33,11 @@ further up the arm are allowed but their motion is not what the tool's is; list 
 points of the hand.
 
 `scene` is a shipped scene name, or a `.toml` path relative to the pipeline file (the
-folder comes from `StageContext.sim.base_dir`; without a sim context only absolute paths
-work). It is the world's scene, in the arm's base frame (the twist's frame), read once
-in `setup`: objects are static. Objects with `collide = false`, graspable objects
-(they move, and the hand must reach them; `repel_graspable = true` changes that), and
-those named by `ignore` (fnmatch patterns, e.g. the table the arm stands on) repel nothing.
+folder comes from `StageContext.services.base_dir`). It is the world's scene, in the arm's
+base frame (the twist's frame), read once in `setup`: objects are static. Objects with
+`collide = false`, graspable objects (they move, and the hand must reach them;
+`repel_graspable = true` changes that), and those named by `ignore` (fnmatch patterns,
+e.g. the table the arm stands on) repel nothing.
 """
 
 from __future__ import annotations
@@ -172,7 +172,7 @@ class PotentialFieldSafety(Filter):
     # -- setup -------------------------------------------------------------------------------
 
     def setup(self, context: StageContext) -> None:
-        kinematics = getattr(context.arm, "kinematics", None)
+        kinematics = context.arm.kinematics if context.arm is not None else None
         if not isinstance(kinematics, KinematicModel):
             raise ConfigurationError(f"{self.name}: the arm has no kinematic model")
         cfg = self.settings
@@ -183,25 +183,15 @@ class PotentialFieldSafety(Filter):
                     f"{self.name}: frames: the arm has no frame {frame!r} "
                     f"(tool frame: {kinematics.tool_frame})"
                 )
-        base_dir = context.sim.base_dir if context.sim is not None else None
-        scene = Scene.load(self._scene_ref(cfg.scene, base_dir))
+        scene = Scene.load(self._scene_ref(cfg.scene, context.services.base_dir))
         self._kinematics = kinematics
         self._frames = frames
         self._obstacles = self._build(scene)
 
-    def _scene_ref(self, scene: str, base_dir: Path | None) -> str | Path:
-        """Shipped names stay names; relative paths need the pipeline's folder."""
-        if not _looks_like_path(scene):
-            return scene
-        path = Path(scene)
-        if path.is_absolute():
-            return path
-        if base_dir is None:
-            raise ConfigurationError(
-                f"{self.name}: scene {scene!r} is relative but no pipeline folder is known; "
-                "give an absolute path"
-            )
-        return base_dir / path
+    @staticmethod
+    def _scene_ref(scene: str, base_dir: Path) -> str | Path:
+        """Shipped names stay names; relative paths are relative to the pipeline's folder."""
+        return base_dir / scene if _looks_like_path(scene) else scene
 
     def _build(self, scene: Scene) -> list[_Obstacle]:
         """Coal shapes and fixed transforms, once: per tick only the point moves."""

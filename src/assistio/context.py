@@ -1,0 +1,98 @@
+"""What a filter may know about the pipeline it runs in: read-only views, never devices.
+
+A filter that held the live `Arm` could command it around the safety stage, and one that
+held the simulators could reach into the world; so filters get a view of each device
+(description, kinematics, the last measured state) and the few services a stage
+legitimately needs (the pipeline's folder, the display a person sees).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from assistio.arm import Arm, ArmCapabilities
+    from assistio.devices import DeviceDescription
+    from assistio.interface import Interface, InterfaceInfo
+    from assistio.kinematics import KinematicModel
+    from assistio.messages import ArmState
+
+
+class ArmView:
+    """The arm as a filter sees it: what it is and what it last measured, no commands."""
+
+    __slots__ = ("_arm", "_state")
+
+    def __init__(self, arm: Arm) -> None:
+        self._arm = arm
+        self._state: ArmState | None = None
+
+    @property
+    def name(self) -> str:
+        return self._arm.name
+
+    @property
+    def capabilities(self) -> ArmCapabilities:
+        return self._arm.capabilities
+
+    @property
+    def description(self) -> DeviceDescription:
+        return self._arm.description
+
+    @property
+    def kinematics(self) -> KinematicModel:
+        return self._arm.kinematics
+
+    @property
+    def state(self) -> ArmState | None:
+        """The last state the runner read (the same as the frame's), None before the run."""
+        return self._state
+
+    def _update(self, state: ArmState | None) -> None:
+        self._state = state
+
+
+class InterfaceView:
+    """The interface as a filter sees it: its channels, units and rate."""
+
+    __slots__ = ("_interface",)
+
+    def __init__(self, interface: Interface) -> None:
+        self._interface = interface
+
+    @property
+    def name(self) -> str:
+        return self._interface.name
+
+    @property
+    def info(self) -> InterfaceInfo:
+        return self._interface.info
+
+
+@dataclass(frozen=True, slots=True)
+class PipelineServices:
+    """The pipeline's folder, for relative paths, and the display board the person sees.
+
+    `display` is what a mode display shows (filters post, a status line or a simulated
+    operator reads); it is the only state a filter shares outside the frame.
+    """
+
+    base_dir: Path = field(default_factory=Path.cwd)
+    display: dict[str, Any] = field(default_factory=dict)
+
+    def resolve(self, path: str | Path) -> Path:
+        """A path from the pipeline file, relative to the file's folder."""
+        p = Path(path)
+        return p if p.is_absolute() else self.base_dir / p
+
+
+@dataclass(frozen=True, slots=True)
+class StageContext:
+    """Given to every filter once, before the run, after the devices are configured."""
+
+    rate_hz: float
+    arm: ArmView | None = None
+    interface: InterfaceView | None = None
+    services: PipelineServices = field(default_factory=PipelineServices)
