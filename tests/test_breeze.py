@@ -382,4 +382,4 @@ def test_a_stalled_breeze_stops_the_arm(tmp_path: Path) -> None:
     assert not ticks[-1][2].stop  # reports resumed, so did the motion
     assert [e.kind for e in result.events].count("stale-sample") == 1
     logged = [m for _, _, m in logs.iter_messages(tmp_path / "run.mcap", ["/events"])]
-    assert any(e["kind"] == "stale-sample" and e["source"] == "interface" for e in logged)
+    assert any(e["kind"] == "stale-sample" and e["source"] == "breeze" for e in logged)

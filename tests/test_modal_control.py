@@ -43,7 +43,8 @@ class Modal:
     def __init__(self, **options: object) -> None:
         self.context = SimContext()
         self.filter = ModalControl(ModalControlConfig(**options), name="modal-control")
-        self.filter.setup(StageContext(120.0, services=PipelineServices(display=self.context.display)))
+        services = PipelineServices(display=self.context.display)
+        self.filter.setup(StageContext(120.0, services=services))
         self.filter.reset()
         self.tick = 0
 

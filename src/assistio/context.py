@@ -21,29 +21,20 @@ if TYPE_CHECKING:
 
 
 class ArmView:
-    """The arm as a filter sees it: what it is and what it last measured, no commands."""
+    """The arm as a filter sees it: what it is and what it last measured.
 
-    __slots__ = ("_arm", "_state")
+    It holds copies of the arm's description, never the driver, so no path leads from a
+    filter to `Arm.write`.
+    """
+
+    __slots__ = ("_state", "capabilities", "description", "kinematics", "name")
 
     def __init__(self, arm: Arm) -> None:
-        self._arm = arm
+        self.name: str = arm.name
+        self.capabilities: ArmCapabilities = arm.capabilities
+        self.description: DeviceDescription = arm.description
+        self.kinematics: KinematicModel = arm.kinematics
         self._state: ArmState | None = None
-
-    @property
-    def name(self) -> str:
-        return self._arm.name
-
-    @property
-    def capabilities(self) -> ArmCapabilities:
-        return self._arm.capabilities
-
-    @property
-    def description(self) -> DeviceDescription:
-        return self._arm.description
-
-    @property
-    def kinematics(self) -> KinematicModel:
-        return self._arm.kinematics
 
     @property
     def state(self) -> ArmState | None:
@@ -54,21 +45,16 @@ class ArmView:
         self._state = state
 
 
+@dataclass(frozen=True, slots=True)
 class InterfaceView:
-    """The interface as a filter sees it: its channels, units and rate."""
+    """The interface as a filter sees it: its name, channels, units and rate."""
 
-    __slots__ = ("_interface",)
+    name: str
+    info: InterfaceInfo
 
-    def __init__(self, interface: Interface) -> None:
-        self._interface = interface
-
-    @property
-    def name(self) -> str:
-        return self._interface.name
-
-    @property
-    def info(self) -> InterfaceInfo:
-        return self._interface.info
+    @classmethod
+    def of(cls, interface: Interface) -> InterfaceView:
+        return cls(interface.name, interface.info)
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,6 +30,15 @@ STANDARD_SIGNALS = (
 INPUT_SIGNALS = ("sample", "state")
 #: The signals that make up a command to the arm.
 COMMAND_SIGNALS = ("twist", "joint", "impedance", "gripper")
+
+
+def signal_json(value: Any) -> Any:
+    """A signal's value as the recorder writes it (sensor arrays by name, messages as JSON)."""
+    if hasattr(value, "to_json"):
+        return value.to_json()
+    if isinstance(value, Mapping):
+        return {str(k): signal_json(v) for k, v in value.items()}
+    return value
 
 
 @dataclass(slots=True)
@@ -64,7 +74,7 @@ class Frame:
             t, tick, sample, state,
             pose=sample.pose if sample is not None else None,
             wrench=state.wrench if state is not None else None,
-            sensors=state.sensors or None if state is not None else None,
+            sensors=(state.sensors or None) if state is not None else None,
         )  # fmt: skip
 
     def get(self, signal: str) -> Any:

@@ -26,7 +26,7 @@ from assistio.context import ArmView, InterfaceView, PipelineServices, StageCont
 from assistio.errors import AssistioError, ContractViolation
 from assistio.faults import FaultMonitor
 from assistio.filter import Filter
-from assistio.frame import Frame
+from assistio.frame import Frame, signal_json
 from assistio.interface import Interface
 from assistio.lifecycle import State
 from assistio.messages import ArmCommand
@@ -182,7 +182,7 @@ class Runner:
         self.arm_view = ArmView(self.arm)
         services = PipelineServices(config.base_dir, self.sim_context.display)
         context = StageContext(
-            config.pipeline.rate, self.arm_view, InterfaceView(self.interface), services
+            config.pipeline.rate, self.arm_view, InterfaceView.of(self.interface), services
         )
         self._writes: list[tuple[Filter, frozenset[str]]] = []
         for stage, flt in zip(config.filters, self.filters, strict=True):
@@ -281,11 +281,8 @@ class Runner:
                         )
                     producers[signal_name] = flt.name
                     if stages is not None:
-                        value = frame.get(signal_name)
                         changed = stages.setdefault(flt.name, {})
-                        changed[signal_name] = (
-                            value.to_json() if hasattr(value, "to_json") else value
-                        )
+                        changed[signal_name] = signal_json(frame.get(signal_name))
             now = clock.now()
             command, event = safety.step(frame, now, producers)
             if event is not None:

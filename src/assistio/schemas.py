@@ -15,6 +15,50 @@ TIMING_TOPIC = "/timing"
 _NUMBER = {"type": ["number", "null"]}
 _VECTOR = {"type": ["array", "null"], "items": _NUMBER}
 _STAMPED = {"type": ["object", "null"], "properties": {"t": _NUMBER}}
+_POSE = {"position": _VECTOR, "orientation": {**_VECTOR, "description": "quaternion x y z w"}}
+
+TRACKED_POSE_SCHEMA: dict[str, Any] = {
+    "type": ["object", "null"],
+    "description": "a tracked device's pose (m, base frame) with its velocity; not valid "
+    "while tracking is lost",
+    "properties": {
+        "t": _NUMBER,
+        **_POSE,
+        "valid": {"type": "boolean"},
+        "linear_velocity": _VECTOR,
+        "angular_velocity": _VECTOR,
+    },
+}
+WRENCH_SCHEMA: dict[str, Any] = {
+    "type": ["object", "null"],
+    "description": "force (N) and torque (N m) [fx fy fz tx ty tz] acting at a named frame",
+    "properties": {"t": _NUMBER, "frame": {"type": "string"}, "values": _VECTOR},
+}
+SENSORS_SCHEMA: dict[str, Any] = {
+    "type": ["object", "null"],
+    "description": "sensor arrays by name: proximity distances (m) or contact taxels (0/1)",
+    "additionalProperties": {
+        "type": "object",
+        "properties": {
+            "t": _NUMBER,
+            "kind": {"enum": ["proximity", "contact"]},
+            "names": {"type": "array", "items": {"type": "string"}},
+            "values": _VECTOR,
+            "ranges": _VECTOR,
+        },
+    },
+}
+WORLD_SCHEMA: dict[str, Any] = {
+    "type": ["object", "null"],
+    "description": "candidate goals and objects to avoid, in the arm base frame",
+    "properties": {
+        "t": _NUMBER,
+        "goals": {"type": "array", "items": {"type": "object", "properties": {
+            "name": {"type": "string"}, **_POSE}}},
+        "objects": {"type": "array", "items": {"type": "object", "properties": {
+            "name": {"type": "string"}, "shape": {"type": "string"}, "size": _VECTOR, **_POSE}}},
+    },
+}  # fmt: skip
 
 FRAME_SCHEMA: dict[str, Any] = {
     "title": "assistio.Frame",
@@ -26,12 +70,27 @@ FRAME_SCHEMA: dict[str, Any] = {
         "sample": {
             "type": ["object", "null"],
             "description": "interface sample: raw channels, buttons, optional pose",
-            "properties": {"t": _NUMBER, "seq": {"type": "integer"}, "channels": _VECTOR},
+            "properties": {
+                "t": _NUMBER,
+                "seq": {"type": "integer"},
+                "channels": _VECTOR,
+                "pose": TRACKED_POSE_SCHEMA,
+            },
         },
         "state": {
             "type": ["object", "null"],
-            "description": "arm state: joint positions (rad) and velocities (rad/s)",
-            "properties": {"t": _NUMBER, "q": _VECTOR, "dq": _VECTOR, "gripper": _NUMBER},
+            "description": "arm state: joint positions (rad) and velocities (rad/s), torques "
+            "(N m), the estimated external wrench, sensor arrays, gripper opening",
+            "properties": {
+                "t": _NUMBER,
+                "q": _VECTOR,
+                "dq": _VECTOR,
+                "tau": _VECTOR,
+                "wrench": WRENCH_SCHEMA,
+                "sensors": SENSORS_SCHEMA,
+                "gripper": _NUMBER,
+                "faults": {"type": "array", "items": {"type": "string"}},
+            },
         },
         "stages": {
             "type": ["object", "null"],
@@ -40,7 +99,11 @@ FRAME_SCHEMA: dict[str, Any] = {
                 "filter that changed nothing is absent, so each stage's command is the "
                 "previous one updated by these"
             ),
-            "additionalProperties": {"type": "object"},
+            "additionalProperties": {
+                "type": "object",
+                "properties": {"pose": TRACKED_POSE_SCHEMA, "wrench": WRENCH_SCHEMA,
+                               "sensors": SENSORS_SCHEMA, "world": WORLD_SCHEMA},
+            },
         },
         "command": {
             "type": "object",
