@@ -105,7 +105,7 @@ def main() -> None:
         net = torch_net(path)
         stage = InterfaceAwareMap(InterfaceAwareMapConfig(model=str(path)), name="ia")
         interface = SimpleNamespace(info=SimpleNamespace(channels=("pressure",)))
-        stage.setup(StageContext(120.0, None, interface, None))
+        stage.setup(StageContext(120.0, None, interface))  # type: ignore[arg-type]
     # Fill the window first so every timed step infers.
     run_filter(stage, frames(pressure[: WINDOW - 1], measured[: WINDOW - 1], 0))
     filter_t: list[float] = []

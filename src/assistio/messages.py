@@ -221,7 +221,8 @@ class WorldObject:
     """An object the arm must know about: a primitive shape at a pose in the arm base frame.
 
     `shape` is "box" (size: full edges x, y, z), "sphere" (size: radius), "cylinder"
-    (size: radius, length along z) or "plane" (size: normal; the pose's position on it).
+    (size: radius, length along z) or "plane" (size: normal x, y, z and offset: the solid
+    half-space normal·p <= offset in the object's frame).
     """
 
     name: str

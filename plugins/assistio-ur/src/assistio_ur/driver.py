@@ -30,7 +30,7 @@ from assistio.errors import (
     DeviceNotFoundError,
 )
 from assistio.lifecycle import State
-from assistio.messages import ArmCommand, ArmState, JointCommand, Twist, Vector
+from assistio.messages import ArmCommand, ArmState, JointCommand, Twist, Vector, Wrench
 from assistio.plugin import PluginConfig
 from assistio.sim import SimContext
 from assistio_ur.client import Package, RTDEClient, StreamStats
@@ -43,6 +43,8 @@ __all__ = ["UR5e", "UR5eConfig", "URState"]
 
 Port = Annotated[int, Field(ge=0, le=0xFFFF)]
 PORT_KEYS = ("rtde_port", "dashboard_port", "script_port")
+#: Where actual_TCP_force acts: the tool flange (robot.urdf's tool0), in base coordinates.
+TCP_FRAME = "tool0"
 #: The state the driver streams; the control script's registers are appended.
 OUTPUTS = (
     "timestamp",
@@ -150,6 +152,7 @@ class UR5e(Arm):
             dof=6,
             modes=frozenset({CommandMode.TWIST, CommandMode.JOINT_VELOCITY}),
             rate_hz=self.settings.frequency,
+            wrench_frame=TCP_FRAME,
         )
 
     # Lifecycle -----------------------------------------------------------------------------
@@ -212,9 +215,9 @@ class UR5e(Arm):
     # Arm -----------------------------------------------------------------------------------
     def _read(self) -> ArmState:
         state = self.robot_state()
-        return ArmState(
-            state.t, state.q, state.dq, wrench=state.tcp_force, faults=state.faults
-        )
+        # actual_TCP_force: the force and torque at the TCP, in base-frame coordinates.
+        wrench = Wrench(state.t, state.tcp_force, TCP_FRAME)
+        return ArmState(state.t, state.q, state.dq, wrench=wrench, faults=state.faults)
 
     def robot_state(self) -> URState:
         """The latest package in full, with the TCP pose and the modes."""
