@@ -14,7 +14,7 @@ from assistio.errors import ConfigurationError
 from assistio.filter import ArmView, InterfaceView
 from assistio.frame import Frame
 from assistio.lifecycle import Lifecycle
-from assistio.messages import ArmCommand
+from assistio.messages import ArmCommand, is_fresh
 from assistio.pipeline import check_chain
 from assistio.runner import EXIT_ERROR, EXIT_OK, Runner
 from fixtures.chain_filters import ContextProbe
@@ -151,3 +151,21 @@ def test_check_refuses_impedance_for_an_arm_described_without_impedance_limits(
         check_chain(config.load(path))
     path.write_text(IMPEDANCE_PIPELINE.format(device="generic-6dof"))
     assert check_chain(config.load(path)).commands == ("impedance",)
+
+
+def test_a_driver_never_holds_a_future_stamped_command() -> None:
+    """The Jaco's stream re-sends its held command only while `is_fresh`: a wall-clock
+    stamp, far ahead of the monotonic clock, is not fresh 1000 s later, nor now."""
+    from assistio_kinova.stream import Held, PositionType
+
+    now = 100.0
+    wall = 1.7e9
+    held = Held(PositionType.ANGULAR_VELOCITY, np.full(7, 5.0), wall, 0.0, wall)
+    assert held.point(now, 0.05) is None and held.point(now + 1000.0, 0.05) is None
+    fresh = Held(PositionType.ANGULAR_VELOCITY, np.full(7, 5.0), now, 0.0, now)
+    assert fresh.point(now + 0.01, 0.05) is not None
+    assert fresh.point(now + 0.06, 0.05) is None
+    assert [is_fresh(t, now, 0.05) for t in (now, now - 0.05, now - 0.051, now + 1e-6,
+                                              float("nan"), float("inf"))] == [
+        True, True, False, False, False, False
+    ]  # fmt: skip

@@ -6,6 +6,7 @@ so the safety stage can tell a fresh command from a stale one.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -15,6 +16,12 @@ import numpy as np
 import numpy.typing as npt
 
 Vector = npt.NDArray[np.float64]
+
+
+def is_fresh(t: float, now: float, max_age: float) -> bool:
+    """Whether a message stamped `t` may still be acted on at `now`: a finite stamp, not in
+    the future (a wall-clock stamp is far ahead of the monotonic clock) and not too old."""
+    return math.isfinite(t) and 0.0 <= now - t <= max_age
 
 
 @dataclass(frozen=True, slots=True)
@@ -339,4 +346,5 @@ __all__ = [
     "World",
     "WorldObject",
     "Wrench",
+    "is_fresh",
 ]

@@ -38,6 +38,7 @@ from assistio.messages import (
     JointCommand,
     Twist,
     Vector,
+    is_fresh,
 )
 
 #: What a stop is for: the `kind` of its `SafetyEvent`.
@@ -94,20 +95,20 @@ def _scale_to_box(v: Vector, limit: Vector) -> Vector:
 
 def _check_time(t: Any, now: float, limit: float, what: str, kind: str,
                 source: str | None) -> None:  # fmt: skip
-    """Fresh means a finite `t` with 0 <= now - t <= limit."""
+    """Refuse what `is_fresh` refuses, saying why."""
     try:
         t = float(t)
     except (TypeError, ValueError):
         raise _Refused("bad-timestamp", f"{what} from {source} has no timestamp", source) from None
+    if is_fresh(t, now, limit):
+        return
     if not math.isfinite(t):
         raise _Refused("bad-timestamp", f"{what} from {source} has timestamp {t}", source)
     age = now - t
     if age < 0.0:
         raise _Refused("bad-timestamp",
                        f"{what} from {source} is stamped {-age:.3f} s in the future", source)
-    if age > limit:
-        raise _Refused(kind, f"{what} from {source} is {age:.3f} s old (limit {limit:.3f} s)",
-                       source)  # fmt: skip
+    raise _Refused(kind, f"{what} from {source} is {age:.3f} s old (limit {limit:.3f} s)", source)
 
 
 def _check_vector(values: Any, size: int | None, what: str, source: str | None) -> Vector:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from assistio import clock
-from assistio.messages import Vector
+from assistio.messages import Vector, is_fresh
 from assistio_kinova.api import KinovaAPI
 from assistio_kinova.sdk import HandMode, PositionType, TrajectoryPoint
 from assistio_kinova.units import angular_info, cartesian_info, fingers
@@ -40,8 +40,8 @@ class Held:
 
     def point(self, now: float, timeout: float) -> TrajectoryPoint | None:
         """The point to send now, or None when every part is older than `timeout`."""
-        moving = now - self.motion_t <= timeout
-        gripping = now - self.finger_t <= timeout
+        moving = is_fresh(self.motion_t, now, timeout)
+        gripping = is_fresh(self.finger_t, now, timeout)
         if not (moving or gripping):
             return None
         motion = self.motion if moving else np.zeros_like(self.motion)
