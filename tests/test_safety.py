@@ -6,6 +6,8 @@ and never an unlimited command: the cases of the core-contract issue are one tes
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -16,6 +18,7 @@ from assistio.config import SafetySection, Workspace
 from assistio.frame import Frame
 from assistio.kinematics import KinematicModel
 from assistio.messages import (
+    ArmCommand,
     ArmState,
     GripperCommand,
     ImpedanceCommand,
@@ -46,18 +49,34 @@ def stage(modes: set[CommandMode] | None = None, **safety: object) -> SafetyStag
     return s
 
 
-def frame(t: float, q: np.ndarray = Q, **signals: object) -> Frame:
-    f = Frame(t, 0, InterfaceSample(t, 0, np.zeros(6)), ArmState(t, q, np.zeros(6)))
+def frame(t: float, q: np.ndarray = Q, dq: np.ndarray | None = None, **signals: object) -> Frame:
+    state = ArmState(t, q, np.zeros(6) if dq is None else dq)
+    f = Frame(t, 0, InterfaceSample(t, 0, np.zeros(6)), state)
     for name, value in signals.items():
         setattr(f, name, value)
     return f
 
 
-def run(s: SafetyStage, make: object, ticks: int, t0: float = 100.0) -> list:
+def _followed(command: ArmCommand, state: ArmState) -> np.ndarray:
+    """The joint velocity of an arm that executes `command` exactly."""
+    if command.joint is not None and command.joint.mode == "velocity":
+        return command.joint.values
+    if command.twist is not None:
+        return np.linalg.lstsq(KIN.jacobian(state.q), command.twist.values, rcond=None)[0]
+    return state.dq
+
+
+def run(s: SafetyStage, make: object, ticks: int, t0: float = 100.0, *,
+        follow: bool = True) -> list:  # fmt: skip
+    """Step `ticks` frames; with `follow`, the arm measures the joint velocity it was last
+    sent (an ideal velocity arm; its position stays put)."""
     out = []
     for i in range(ticks):
         t = t0 + i * PERIOD
-        command, _ = s.step(make(t), t, {})  # type: ignore[operator]
+        f = make(t)  # type: ignore[operator]
+        if follow and out:
+            f.state = dataclasses.replace(f.state, dq=_followed(out[-1], f.state))
+        command, _ = s.step(f, t, {})
         out.append(command)
     return out
 
@@ -364,3 +383,17 @@ def test_an_impedance_for_an_arm_described_without_limits_is_a_stop() -> None:
         100.0, np.zeros(6), np.ones(6), np.ones(6))), 100.0, {"impedance": "fsm"})  # fmt: skip
     assert command.stop and command.impedance is None
     assert event is not None and event.kind == "bad-command" and "no limits" in event.message
+
+
+def test_a_command_the_arm_stopped_following_is_not_a_reference() -> None:
+    s = stage()
+    wanted = np.asarray(LIMITS.joint_velocity)
+    moving = run(s, lambda t: frame(t, joint=JointCommand(t, wanted)), 100)[-1]
+    assert moving.joint.values == pytest.approx(wanted)
+    # The arm is held back (a protective stop): it measures rest, the command says 0.5.
+    t = 101.0
+    command, _ = s.step(frame(t, joint=JointCommand(t, wanted)), t, {})
+    accel = np.asarray(LIMITS.joint_acceleration)
+    slack = accel * DESCRIPTION.limits.max_command_hold
+    assert np.all(command.joint.values <= slack + accel * PERIOD + 1e-9)
+    assert np.all(command.joint.values < wanted)

@@ -12,7 +12,9 @@ queued or replayed.
 
 Accelerations are limited against the previous tick's command, which is seeded from the
 measured velocity at activation and after every stop, so a command from rest (or from a
-motion the arm is still finishing) ramps from what the arm is really doing.
+motion the arm is still finishing) ramps from what the arm is really doing; and a
+previous command the measured velocity lags by more than one `max_command_hold` of
+acceleration counts only as far as that lag.
 """
 
 from __future__ import annotations
@@ -160,6 +162,11 @@ class SafetyStage:
         self.linear_acceleration = limits.cartesian_linear_acceleration * acs
         self.angular_acceleration = limits.cartesian_angular_acceleration * acs
         self.impedance: ImpedanceLimitsSpec | None = limits.impedance
+        # How far a command may lead the measured velocity (see _accelerate).
+        hold = limits.max_command_hold
+        self._joint_slack = self.joint_acceleration * hold
+        cartesian = np.repeat([self.linear_acceleration, self.angular_acceleration], 3)
+        self._twist_slack = cartesian * hold
         self.workspace = (
             (np.asarray(config.workspace.min), np.asarray(config.workspace.max))
             if config.workspace
@@ -344,6 +351,9 @@ class SafetyStage:
         v[:3] = _scale_to_norm(v[:3], self.linear_velocity)
         v[3:] = _scale_to_norm(v[3:], self.angular_velocity)
         prev = self._last_twist
+        if self._native_twist:  # with IK, the joint velocities are held to the measured ones
+            measured = self.kinematics.jacobian(state.q) @ state.dq
+            prev = np.clip(prev, measured - self._twist_slack, measured + self._twist_slack)
         v[:3] = prev[:3] + _scale_to_norm(v[:3] - prev[:3], self.linear_acceleration * dt)
         v[3:] = prev[3:] + _scale_to_norm(v[3:] - prev[3:], self.angular_acceleration * dt)
         if self.workspace is not None:
@@ -353,7 +363,7 @@ class SafetyStage:
         return v
 
     def _limit_joint_velocity(self, dq: Vector, state: ArmState, dt: float) -> Vector:
-        dq = self._accelerate(_scale_to_box(dq, self.joint_velocity), dt)
+        dq = self._accelerate(_scale_to_box(dq, self.joint_velocity), state, dt)
         # Never push a joint further past its position limit.
         kin = self.kinematics
         q_next = state.q + dq * dt
@@ -373,8 +383,8 @@ class SafetyStage:
         """A position target is reached at most at the velocity and acceleration limits."""
         kin = self.kinematics
         target = np.clip(np.asarray(command.values, dtype=float), kin.lower, kin.upper)
-        velocity = self._accelerate(_scale_to_box((target - state.q) / dt, self.joint_velocity),
-                                    dt)  # fmt: skip
+        wanted = _scale_to_box((target - state.q) / dt, self.joint_velocity)
+        velocity = self._accelerate(wanted, state, dt)
         if self.workspace is not None:
             position = kin.forward(state.q).translation
             linear = kin.jacobian(state.q)[:3] @ velocity
@@ -382,9 +392,15 @@ class SafetyStage:
         self._last_joint[:] = velocity
         return JointCommand(now, state.q + velocity * dt, mode="position")
 
-    def _accelerate(self, dq: Vector, dt: float) -> Vector:
-        """`dq` reached from the previous joint velocity within the acceleration limit."""
-        prev = self._last_joint
+    def _accelerate(self, dq: Vector, state: ArmState, dt: float) -> Vector:
+        """`dq` reached from the previous joint velocity within the acceleration limit.
+
+        The previous command counts only as far as the arm could still be following it:
+        within what the acceleration limit covers in one `max_command_hold` of the
+        measured velocity, so an arm held back (a protective stop, a collision) is never
+        asked to jump to a command it stopped following.
+        """
+        prev = np.clip(self._last_joint, state.dq - self._joint_slack, state.dq + self._joint_slack)
         return prev + _scale_to_box(dq - prev, self.joint_acceleration * dt)
 
     def _limit_impedance(
