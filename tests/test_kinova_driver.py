@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 
 from assistio import config, devices
-from assistio.errors import DeviceFault, DeviceNotFoundError, ProtocolError
+from assistio.errors import DeviceFault, DeviceNotFoundError, LifecycleError, ProtocolError
 from assistio.frame import Frame
+from assistio.lifecycle import State
 from assistio.messages import ArmCommand, GripperCommand, JointCommand, Twist
 from assistio.runner import EXIT_OK, Runner
 from assistio.sim import SimContext
@@ -205,12 +206,18 @@ def test_a_failing_call_in_the_stream_thread_is_reraised_by_check(fake: FakeSDK)
         arm.check()
         fake.codes["SendBasicTrajectory"] = 9999
         time.sleep(0.05)
-        with pytest.raises(KinovaDeviceFault, match=r"returned 9999 \(ERROR_NACK_RECEIVED\)"):
+        nack = r"returned 9999 \(ERROR_NACK_RECEIVED\)"
+        with pytest.raises(KinovaDeviceFault, match=nack) as raised:
             arm.check()
-        assert arm.read().faults[0].startswith("stream: Kinova SDK SendBasicTrajectory()")
-        with pytest.raises(KinovaDeviceFault, match="9999"):
-            arm.deactivate()  # the still point is refused too, yet control is released
-        assert fake.calls[-1] == "StopControlAPI"
+        # ERROR, and stopped on the way: FIFO erased, the still point (refused too) tried,
+        # control released.
+        assert fake.calls[-3:] == ["EraseAllTrajectories", "SendBasicTrajectory",
+                                   "StopControlAPI"]  # fmt: skip
+        assert arm.state is State.ERROR and arm.error is raised.value
+        assert str(raised.value).startswith("arm: Kinova SDK SendBasicTrajectory()")
+        assert arm.read().faults == (str(raised.value),)
+        with pytest.raises(LifecycleError, match="arm: write while in error"):
+            arm.write(joint(0, 0, 0, 0, 0, 0, 0.1))
 
 
 # Configuration ----------------------------------------------------------------------------
@@ -446,7 +453,7 @@ def test_angle_velocity_and_finger_round_trips_are_exact(
     assert emulator.world.state().gripper == pytest.approx(state.gripper, abs=1e-6)
 
 
-def test_sdk_error_codes_from_the_emulator_become_driver_errors(
+def test_sdk_error_codes_from_the_emulator_become_driver_errors_and_recover_clears_them(
     jaco: Jaco, emulator: KinovaEmulator
 ) -> None:
     jaco.activate()
@@ -457,13 +464,21 @@ def test_sdk_error_codes_from_the_emulator_become_driver_errors(
                        r"\(ERROR_NACK_RECEIVED\)") as fault:  # fmt: skip
         jaco.check()
     print(f"\njoint fault: {fault.value}")
+    assert jaco.state is State.ERROR
     emulator.clear_fault()
     emulator.unplug()
     with pytest.raises(KinovaDeviceNotFound, match=r"returned 1015 \(ERROR_NO_DEVICE_FOUND\)"):
         jaco.read()
     with pytest.raises(KinovaDeviceNotFound, match="1015"):
-        jaco.deactivate()
+        jaco.recover()  # still unplugged: ERROR again, with the new fault
+    assert jaco.state is State.ERROR and "1015" in str(jaco.error)
     emulator.replug()
+    jaco.recover()
+    assert jaco.state is State.INACTIVE
+    jaco.activate()
+    stream_for(jaco, 0.1, lambda: joint(0, 0, 0, 0, 0, 0, 0.2))
+    assert jaco.read().dq[6] == pytest.approx(0.2, rel=1e-6)
+    jaco.deactivate()  # the SDK is global: the next arm's CloseAPI closes it for this one
     other = Jaco(JacoConfig(sim="jaco", serial="PJ99"), sim=emulator.context)
     with pytest.raises(DeviceNotFoundError, match=r"serial 'PJ99' \(found: PJ0+1\)"):
         other.configure()

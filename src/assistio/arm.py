@@ -10,7 +10,7 @@ from functools import cached_property
 from assistio import devices
 from assistio.devices import DeviceDescription
 from assistio.kinematics import KinematicModel
-from assistio.lifecycle import Lifecycle, State
+from assistio.lifecycle import Lifecycle
 from assistio.messages import ArmCommand, ArmState
 from assistio.plugin import Plugin, PluginConfig
 from assistio.sim import SimContext
@@ -81,16 +81,16 @@ class Arm(Lifecycle, Plugin):
         return KinematicModel.from_device(self.description)
 
     def read(self) -> ArmState:
-        if self._state not in (State.INACTIVE, State.ACTIVE):
-            self.require_active("read")
-        return self._read()
+        """The measured state; once configured, and in ERROR too (what the arm reports)."""
+        self.require_readable()
+        return self._reporting(self._read)
 
     def write(self, command: ArmCommand) -> ArmCommand:
         """Send one command; `command.stop` asks for the arm's own safe stop."""
         self.require_active("write")
         if command.stop:
-            return self._stop(command)
-        return self._write(command)
+            return self._reporting(lambda: self._stop(command))
+        return self._reporting(lambda: self._write(command))
 
     def _on_activate(self) -> None:
         self._seed(self._read())
@@ -110,6 +110,3 @@ class Arm(Lifecycle, Plugin):
     @abstractmethod
     def _stop(self, command: ArmCommand) -> ArmCommand:
         """Stop now, in the way that is safe for this arm; return what was sent."""
-
-    def check(self) -> None:
-        """Raise the error of a dead I/O thread, if any; called every tick."""

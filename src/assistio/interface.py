@@ -5,7 +5,7 @@ from __future__ import annotations
 from abc import abstractmethod
 from dataclasses import dataclass
 
-from assistio.lifecycle import Lifecycle, State
+from assistio.lifecycle import Lifecycle
 from assistio.messages import InterfaceSample
 from assistio.plugin import Plugin, PluginConfig
 from assistio.sim import SimContext
@@ -39,13 +39,10 @@ class Interface(Lifecycle, Plugin):
         """Channels, units and nominal rate; readable without connecting."""
 
     def read(self) -> InterfaceSample:
-        """The latest sample; allowed once configured (configure reads, it never moves)."""
-        if self._state not in (State.INACTIVE, State.ACTIVE):
-            self.require_active("read")
-        return self._read()
+        """The latest sample; allowed once configured (configure reads, it never moves),
+        and in ERROR (what the device last reported)."""
+        self.require_readable()
+        return self._reporting(self._read)
 
     @abstractmethod
     def _read(self) -> InterfaceSample: ...
-
-    def check(self) -> None:
-        """Raise the error of a dead I/O thread, if any; called every tick."""

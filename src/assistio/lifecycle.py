@@ -1,23 +1,42 @@
-"""The device lifecycle: configure, activate, deactivate, close.
+"""The device lifecycle: configure, activate, deactivate, close, and ERROR with recover.
 
 Learned from ros2_control: `configure` connects and reads only, `activate` allows
 motion and seeds the command from the measured state, `deactivate` brings the device
 to a safe stop, `close` is idempotent. Anything else raises `LifecycleError`.
+
+A device error (`DeviceFault`, `DeviceNotFoundError`, `ProtocolError`) raised by a
+transition hook, or reported by the driver through `check()` or `read()`/`write()`,
+moves the device to ERROR, as ros2_control's `on_error`. An active device is brought to
+its safe stop on the way (best effort: the first error is the one raised). In ERROR
+nothing may be commanded or activated, `check()` raises the fault again, `read()` still
+asks the device (for diagnosis), and `close()` works. `recover()` is the one way out
+short of closing: it releases everything (`_on_close`) and configures again, so the
+device is INACTIVE if the fault has cleared, and back in ERROR with the new fault if
+not. Other errors (bad configuration, an illegal call, a bug) change no state.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from enum import Enum
 from types import TracebackType
-from typing import Self
+from typing import Self, TypeVar
 
-from assistio.errors import LifecycleError
+from assistio.errors import DeviceFault, DeviceNotFoundError, LifecycleError, ProtocolError
+
+__all__ = ["DEVICE_ERRORS", "Lifecycle", "State"]
+
+#: What the device itself raises when it fails; these move a device to ERROR.
+DEVICE_ERRORS = (DeviceFault, DeviceNotFoundError, ProtocolError)
+
+T = TypeVar("T")
 
 
 class State(Enum):
     UNCONFIGURED = "unconfigured"
     INACTIVE = "inactive"
     ACTIVE = "active"
+    ERROR = "error"
     CLOSED = "closed"
 
 
@@ -25,6 +44,7 @@ _ALLOWED = {
     ("configure", State.UNCONFIGURED): State.INACTIVE,
     ("activate", State.INACTIVE): State.ACTIVE,
     ("deactivate", State.ACTIVE): State.INACTIVE,
+    ("recover", State.ERROR): State.INACTIVE,
 }
 
 
@@ -35,35 +55,63 @@ class Lifecycle:
 
     def __init__(self) -> None:
         self._state = State.UNCONFIGURED
+        self._failure: BaseException | None = None
 
     @property
     def state(self) -> State:
         return self._state
 
+    @property
+    def error(self) -> BaseException | None:
+        """The device error that moved the device to ERROR; None in every other state."""
+        return self._failure
+
+    def _where(self) -> str:
+        if self._state is State.ERROR:
+            return "in error (recover() or close() first)"
+        return self._state.value
+
     def _transition(self, verb: str) -> State:
         try:
             return _ALLOWED[(verb, self._state)]
         except KeyError:
-            raise LifecycleError(
-                f"{self.name}: cannot {verb} while {self._state.value}"
-            ) from None
+            raise LifecycleError(f"{self.name}: cannot {verb} while {self._where()}") from None
+
+    def _run_hook(self, hook: Callable[[], None]) -> None:
+        """Run a transition hook; a device error in it moves to ERROR (the hook cleaned up)."""
+        try:
+            hook()
+        except DEVICE_ERRORS as exc:
+            self._fail(exc, stop=False)
+            raise
 
     def configure(self) -> None:
         target = self._transition("configure")
-        self._on_configure()
+        self._run_hook(self._on_configure)
         self._state = target
 
     def activate(self) -> None:
         target = self._transition("activate")
-        self._on_activate()
+        self._run_hook(self._on_activate)
         self._state = target
 
     def deactivate(self) -> None:
         target = self._transition("deactivate")
         try:
-            self._on_deactivate()
+            self._run_hook(self._on_deactivate)
         finally:
-            self._state = target
+            if self._state is State.ACTIVE:
+                self._state = target
+
+    def recover(self) -> None:
+        """Leave ERROR: release everything, then configure again (INACTIVE).
+
+        A fault that has not cleared fails the configure and leaves the device in ERROR
+        with that fault; recover again once it has."""
+        self._transition("recover")
+        self._on_close()
+        self._state, self._failure = State.UNCONFIGURED, None
+        self.configure()
 
     def close(self) -> None:
         """Release the device from any state; a second call does nothing."""
@@ -76,11 +124,43 @@ class Lifecycle:
             try:
                 self._on_close()
             finally:
-                self._state = State.CLOSED
+                self._state, self._failure = State.CLOSED, None
+
+    def check(self) -> None:
+        """Raise the fault of a device in ERROR, or the one the driver reports now (a dead
+        I/O thread, a lost connection, a safety stop): called every tick."""
+        if self._state is State.ERROR and self._failure is not None:
+            raise self._failure
+        self._reporting(self._check)
 
     def require_active(self, what: str = "command") -> None:
         if self._state is not State.ACTIVE:
-            raise LifecycleError(f"{self.name}: {what} while {self._state.value}, not active")
+            raise LifecycleError(f"{self.name}: {what} while {self._where()}, not active")
+
+    def require_readable(self, what: str = "read") -> None:
+        """Reading is allowed once configured, and in ERROR (what the device reports)."""
+        if self._state not in (State.INACTIVE, State.ACTIVE, State.ERROR):
+            self.require_active(what)
+
+    def _reporting(self, call: Callable[[], T]) -> T:
+        """Call into the driver; a device error it raises moves the device to ERROR."""
+        try:
+            return call()
+        except DEVICE_ERRORS as exc:
+            self._fail(exc, stop=True)
+            raise
+
+    def _fail(self, error: BaseException, *, stop: bool) -> None:
+        """Enter ERROR with `error` (the first one is kept); an active device stops first."""
+        if self._state in (State.ERROR, State.CLOSED):
+            return
+        was_active = self._state is State.ACTIVE
+        self._state, self._failure = State.ERROR, error
+        if stop and was_active:
+            try:
+                self._on_deactivate()
+            except Exception as exc:  # the device is failing: `error` is the one to see
+                error.add_note(f"{self.name}: the stop on entering ERROR failed too: {exc}")
 
     def __enter__(self) -> Self:
         if self._state is State.UNCONFIGURED:
@@ -95,7 +175,7 @@ class Lifecycle:
     ) -> None:
         self.close()
 
-    # Hooks -----------------------------------------------------------------
+    # Hooks -----------------------------------------------------------------------------------
     def _on_configure(self) -> None:
         """Connect and read; never move."""
 
@@ -103,7 +183,11 @@ class Lifecycle:
         """Allow motion; seed the command from the measured state."""
 
     def _on_deactivate(self) -> None:
-        """Bring the device to a safe stop."""
+        """Bring the device to a safe stop (also on entering ERROR from ACTIVE)."""
 
     def _on_close(self) -> None:
-        """Release every resource; must tolerate a partly configured device."""
+        """Release every resource; must tolerate a partly configured or failed device, and
+        leave nothing that a later `_on_configure` would trip over (`recover` calls both)."""
+
+    def _check(self) -> None:
+        """Raise the error of a dead I/O thread or a fault the device reported, if any."""

@@ -11,7 +11,7 @@ import numpy as np
 
 from assistio import clock, devices
 from assistio.arm import Arm, ArmCapabilities, CommandMode
-from assistio.errors import ConfigurationError, DeviceNotFoundError
+from assistio.errors import ConfigurationError, DeviceFault, DeviceNotFoundError
 from assistio.messages import ArmCommand, ArmState, GripperCommand, JointCommand
 from assistio.plugin import PluginConfig
 from assistio.sim import SimContext
@@ -86,6 +86,20 @@ class IdealArm(Arm):
         world = self.world
         world.set_joint_velocity(np.zeros(world.model.dof))
         world.set_gripper_velocity(0.0)
+
+    def _check(self) -> None:
+        """The world is this arm's device: its stopping or failing is a lost connection."""
+        world = self._world
+        if world is None:
+            return
+        config: IdealArmConfig = self.config  # type: ignore[assignment]
+        where = f"{self.name}: the simulated world [sim.{config.world}]"
+        try:
+            world.check()
+        except Exception as exc:
+            raise DeviceFault(f"{where} failed: {type(exc).__name__}: {exc}") from exc
+        if not world.running:
+            raise DeviceFault(f"{where} stopped")
 
     def _on_close(self) -> None:
         if self._world is not None:

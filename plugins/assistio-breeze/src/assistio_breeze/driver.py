@@ -123,7 +123,7 @@ class Breeze(Interface):
         with self._lock:
             return self._latest
 
-    def check(self) -> None:
+    def _check(self) -> None:
         if self._error is not None:
             raise self._error
 

@@ -24,24 +24,26 @@ __all__ = ["KinovaAPI"]
 
 
 class KinovaAPI:
-    """A loaded SDK library (or any object with its functions) with checked calls."""
+    """A loaded SDK library (or any object with its functions) with checked calls; their
+    errors name `device` (the arm's stage name)."""
 
-    def __init__(self, library: Any) -> None:
+    def __init__(self, library: Any, device: str = "") -> None:
         self.library = library
+        self.device = device
         self.lock = threading.Lock()
 
     def call(self, name: str, *args: Any) -> None:
         """Call one SDK function; a code other than NO_ERROR_KINOVA raises its error."""
         with self.lock:
             code = getattr(self.library, name)(*args)
-        check(name, int(code))
+        check(name, int(code), self.device)
 
     def devices(self) -> list[KinovaDevice]:
         """The arms the SDK sees (GetDevices)."""
         found, result = DeviceList(), ctypes.c_int(0)
         with self.lock:
             count = int(self.library.GetDevices(found, ctypes.byref(result)))
-        check("GetDevices", result.value)
+        check("GetDevices", result.value, self.device)
         return [found[i] for i in range(max(0, min(count, len(found))))]
 
     def angular(self, name: str) -> AngularPosition:

@@ -132,7 +132,7 @@ class Jaco(Arm):
     def _on_configure(self) -> None:
         described = self.description.protocol.get("finger_range", [0.0, FINGER_CLOSED])
         self._fingers = FingerScale(float(self.settings.finger_closed or described[1]))
-        self._api = KinovaAPI(self._load(self._library_path()))
+        self._api = KinovaAPI(self._load(self._library_path()), self.name)
         try:
             self._api.call("InitAPI")
             self._initialised = True
@@ -271,7 +271,7 @@ class Jaco(Arm):
             reasons=list(command.reasons),
         )
 
-    def check(self) -> None:
+    def _check(self) -> None:
         """Raise the error that ended the streaming thread, or its unexpected death."""
         stream = self._stream
         if stream is None or self._state is not State.ACTIVE:
@@ -327,10 +327,10 @@ class Jaco(Arm):
         return np.clip(dq, -limit, limit)
 
     def _faults(self) -> tuple[str, ...]:
+        """The streaming thread's error, or the fault that put the arm in ERROR."""
         stream = self._stream
-        if stream is not None and stream.error is not None:
-            return (f"stream: {stream.error}",)
-        return ()
+        error = stream.error if stream is not None and stream.error is not None else self.error
+        return () if error is None else (str(error),)
 
     def _require_api(self) -> KinovaAPI:
         if self._api is None:

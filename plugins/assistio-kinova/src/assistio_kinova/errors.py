@@ -32,12 +32,17 @@ _UDEV_HINT = (
 class KinovaError(AssistioError):
     """An SDK call returned an error code; `code` and `code_name` say which."""
 
-    def __init__(self, function: str, code: int, code_name: str, meaning: str) -> None:
+    def __init__(
+        self, function: str, code: int, code_name: str, meaning: str, device: str = ""
+    ) -> None:
         self.function = function
         self.code = code
         self.code_name = code_name
         self.meaning = meaning
-        super().__init__(f"Kinova SDK {function}() returned {code} ({code_name}): {meaning}")
+        where = f"{device}: " if device else ""
+        super().__init__(
+            f"{where}Kinova SDK {function}() returned {code} ({code_name}): {meaning}"
+        )
 
 
 class KinovaDeviceNotFound(KinovaError, DeviceNotFoundError):
@@ -102,13 +107,14 @@ CODES: dict[int, tuple[str, str, type[KinovaError]]] = {
 }
 
 
-def error_for(function: str, code: int) -> KinovaError:
-    """The driver error for a failed call; an unknown code is a fault named by its number."""
+def error_for(function: str, code: int, device: str = "") -> KinovaError:
+    """The driver error for a failed call of `device`'s SDK; an unknown code is a fault
+    named by its number."""
     name, meaning, kind = CODES.get(code, (f"unknown code {code}", "not in the SDK's list", _F))
-    return kind(function, code, name, meaning)
+    return kind(function, code, name, meaning, device)
 
 
-def check(function: str, code: int) -> None:
+def check(function: str, code: int, device: str = "") -> None:
     """Raise the driver error unless `code` is NO_ERROR_KINOVA."""
     if code != NO_ERROR_KINOVA:
-        raise error_for(function, code)
+        raise error_for(function, code, device)

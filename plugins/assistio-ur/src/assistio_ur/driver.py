@@ -160,6 +160,7 @@ class UR5e(Arm):
         self._script = control_script(self._protocol, limits)
         self.ports = self._resolve_ports()
         self._closed.clear()
+        self._error = None  # a fault of an earlier connection: recover() configures again
         try:
             self._dashboard = Dashboard(
                 self.host, self.ports["dashboard_port"], timeout=cfg.timeout
@@ -175,7 +176,7 @@ class UR5e(Arm):
             client = self._client
             if client is None or not client.streaming or self._reconnector is not None:
                 raise DeviceFault(f"{self.name}: UR5e is not connected (reconnecting?)")
-            self.check()
+            self._check()
             self._moving = True
         try:
             super()._on_activate()
@@ -252,7 +253,7 @@ class UR5e(Arm):
             joint=JointCommand(time.monotonic(), values), stop=True, reasons=list(command.reasons)
         )
 
-    def check(self) -> None:
+    def _check(self) -> None:
         """Raise a latched fault (a safety stop or the script ending while active, a controller
         error, a lost connection), or a stream that went silent while active."""
         error = self._error
