@@ -9,7 +9,13 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from assistio.errors import LifecycleError
+from assistio.errors import (
+    ConfigurationError,
+    DeviceFault,
+    DeviceNotFoundError,
+    LifecycleError,
+    ProtocolError,
+)
 from assistio.lifecycle import Lifecycle, State
 from assistio.messages import ArmCommand, ArmState, GripperCommand, JointCommand
 from assistio.sim import SimContext
@@ -20,19 +26,26 @@ Q0 = np.array([0.0, -1.2, 1.6, -1.97, -1.57, 0.0])
 
 
 class Recorder(Lifecycle):
-    """Records every hook; `fail` names a hook that raises after being recorded."""
+    """Records every hook; `fail` names a hook that raises `raises` after being recorded,
+    `fault` is what `check()` reports."""
 
     name = "recorder"
 
-    def __init__(self, fail: str | None = None) -> None:
+    def __init__(self, fail: str | None = None, raises: type[Exception] = RuntimeError) -> None:
         super().__init__()
         self.calls: list[str] = []
         self.fail = fail
+        self.raises = raises
+        self.fault: Exception | None = None
 
     def _hook(self, verb: str) -> None:
         self.calls.append(verb)
         if verb == self.fail:
-            raise RuntimeError(f"{verb} failed")
+            raise self.raises(f"recorder: {verb} failed")
+
+    def _check(self) -> None:
+        if self.fault is not None:
+            raise self.fault
 
     def _on_configure(self) -> None:
         self._hook("configure")
@@ -157,6 +170,116 @@ def test_context_manager_configures_and_closes() -> None:
         raise KeyError("boom")
     assert failing.state is State.CLOSED
     assert failing.calls == ["configure", "close"]
+
+
+# -- ERROR and recover ------------------------------------------------------------------------
+
+
+def _in_error(fault: Exception) -> Recorder:
+    device = Recorder()
+    device.configure()
+    device.activate()
+    device.fault = fault
+    with pytest.raises(type(fault)):
+        device.check()
+    return device
+
+
+@pytest.mark.parametrize("error", [DeviceFault, DeviceNotFoundError, ProtocolError])
+def test_a_device_error_reported_by_check_moves_to_error_after_a_stop(
+    error: type[Exception],
+) -> None:
+    fault = error("recorder: cable out")
+    device = _in_error(fault)
+    assert (device.state, device.error) == (State.ERROR, fault)
+    assert device.calls == ["configure", "activate", "deactivate"]  # stopped on the way
+    with pytest.raises(error, match="cable out"):
+        device.check()  # the fault stays reported until recovered
+    device.fault = None
+    with pytest.raises(error):
+        device.check()
+
+
+@pytest.mark.parametrize("verb", ["configure", "activate", "deactivate"])
+def test_a_device_error_in_a_hook_moves_to_error_without_a_second_stop(verb: str) -> None:
+    device = Recorder(fail=verb, raises=DeviceFault)
+    steps = ["configure", "activate", "deactivate"]
+    for step in steps[: steps.index(verb)]:
+        getattr(device, step)()
+    with pytest.raises(DeviceFault, match=f"{verb} failed"):
+        getattr(device, verb)()
+    assert device.state is State.ERROR and str(device.error) == f"recorder: {verb} failed"
+    assert device.calls == steps[: steps.index(verb) + 1]
+
+
+@pytest.mark.parametrize("verb", ["configure", "activate", "deactivate"])
+def test_other_errors_in_a_hook_never_enter_error(verb: str) -> None:
+    device = Recorder(fail=verb, raises=ConfigurationError)
+    steps = ["configure", "activate", "deactivate"]
+    for step in steps[: steps.index(verb)]:
+        getattr(device, step)()
+    with pytest.raises(ConfigurationError):
+        getattr(device, verb)()
+    assert device.state is not State.ERROR and device.error is None
+
+
+def test_in_error_nothing_but_recover_and_close_is_allowed() -> None:
+    device = _in_error(DeviceFault("recorder: stop"))
+    for verb in ("configure", "activate", "deactivate"):
+        with pytest.raises(LifecycleError) as info:
+            getattr(device, verb)()
+        assert str(info.value) == (
+            f"recorder: cannot {verb} while in error; recover() or close() first"
+        )
+    with pytest.raises(LifecycleError) as info:
+        device.require_active()
+    assert str(info.value) == (
+        "recorder: command while in error, not active; recover() or close() first"
+    )
+    device.require_readable()  # reading shows what the device reports
+    assert device.state is State.ERROR
+    device.close()
+    device.close()
+    assert (device.state, device.error) == (State.CLOSED, None)
+    assert device.calls == ["configure", "activate", "deactivate", "close"]
+
+
+def test_recover_releases_then_configures_again() -> None:
+    device = _in_error(DeviceFault("recorder: stop"))
+    device.fault = None
+    device.recover()
+    assert (device.state, device.error) == (State.INACTIVE, None)
+    device.activate()
+    device.check()
+    assert device.calls == [
+        "configure", "activate", "deactivate", "close", "configure", "activate"
+    ]
+    with pytest.raises(LifecycleError, match="recorder: cannot recover while active"):
+        device.recover()
+
+
+def test_recover_while_the_fault_persists_stays_in_error_with_the_new_fault() -> None:
+    device = _in_error(DeviceFault("recorder: stop"))
+    device.fail, device.raises = "configure", DeviceNotFoundError
+    with pytest.raises(DeviceNotFoundError, match="configure failed"):
+        device.recover()
+    assert device.state is State.ERROR and isinstance(device.error, DeviceNotFoundError)
+    device.fail = None
+    device.recover()
+    assert device.state is State.INACTIVE
+
+
+def test_a_failing_stop_on_entering_error_keeps_the_first_error() -> None:
+    device = Recorder(fail="deactivate")
+    device.configure()
+    device.activate()
+    device.fault = DeviceFault("recorder: link lost")
+    with pytest.raises(DeviceFault, match="link lost") as info:
+        device.check()
+    assert device.error is info.value and device.state is State.ERROR
+    assert info.value.__notes__ == [
+        "recorder: the stop on entering ERROR failed too: recorder: deactivate failed"
+    ]
 
 
 # -- an arm in a simulated world -------------------------------------------------------------

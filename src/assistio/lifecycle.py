@@ -67,15 +67,18 @@ class Lifecycle:
         return self._failure
 
     def _where(self) -> str:
-        if self._state is State.ERROR:
-            return "in error (recover() or close() first)"
-        return self._state.value
+        return "in error" if self._state is State.ERROR else self._state.value
+
+    def _hint(self) -> str:
+        return "; recover() or close() first" if self._state is State.ERROR else ""
 
     def _transition(self, verb: str) -> State:
         try:
             return _ALLOWED[(verb, self._state)]
         except KeyError:
-            raise LifecycleError(f"{self.name}: cannot {verb} while {self._where()}") from None
+            raise LifecycleError(
+                f"{self.name}: cannot {verb} while {self._where()}{self._hint()}"
+            ) from None
 
     def _run_hook(self, hook: Callable[[], None]) -> None:
         """Run a transition hook; a device error in it moves to ERROR (the hook cleaned up)."""
@@ -135,7 +138,9 @@ class Lifecycle:
 
     def require_active(self, what: str = "command") -> None:
         if self._state is not State.ACTIVE:
-            raise LifecycleError(f"{self.name}: {what} while {self._where()}, not active")
+            raise LifecycleError(
+                f"{self.name}: {what} while {self._where()}, not active{self._hint()}"
+            )
 
     def require_readable(self, what: str = "read") -> None:
         """Reading is allowed once configured, and in ERROR (what the device reports)."""
