@@ -9,6 +9,7 @@ from __future__ import annotations
 import random
 import time
 from collections.abc import Callable, Iterator
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ from assistio.sim import SimContext, Simulator
 from assistio_breeze.driver import Breeze, BreezeConfig
 from assistio_breeze.report import CorruptReport, ReportLayout, TruncatedReport, decode
 from assistio_sims.breeze import BreezeEmulator, BreezeEmulatorConfig
+from fixtures.emulators import breeze_emulator
 
 PROTOCOL = devices.load("breeze").protocol
 LAYOUT = ReportLayout.from_protocol(PROTOCOL)
@@ -101,19 +103,12 @@ Emulators = Callable[..., BreezeEmulator]
 
 @pytest.fixture
 def emulator() -> Iterator[Emulators]:
-    started: list[BreezeEmulator] = []
+    with ExitStack() as started:
 
-    def make(context: SimContext | None = None, **options: Any) -> BreezeEmulator:
-        emu = BreezeEmulator(
-            BreezeEmulatorConfig(**options), context or SimContext(), "breeze"
-        )
-        emu.start()
-        started.append(emu)
-        return emu
+        def make(context: SimContext | None = None, **options: Any) -> BreezeEmulator:
+            return started.enter_context(breeze_emulator(context, **options))
 
-    yield make
-    for emu in started:
-        emu.stop()
+        yield make
 
 
 @pytest.fixture

@@ -24,7 +24,6 @@ from assistio.frame import Frame
 from assistio.lifecycle import State
 from assistio.messages import ArmCommand, GripperCommand, JointCommand, Twist
 from assistio.runner import EXIT_OK, Runner
-from assistio.sim import SimContext
 from assistio_kinova import sdk
 from assistio_kinova.driver import ENV_VAR, Jaco, JacoConfig
 from assistio_kinova.errors import (
@@ -37,7 +36,9 @@ from assistio_kinova.errors import (
 )
 from assistio_kinova.sdk import HandMode, PositionType
 from assistio_kinova.units import FingerScale, degrees, radians, values
-from assistio_sims.kinova import KinovaEmulator, KinovaEmulatorConfig
+from assistio_sims.kinova import KinovaEmulator
+from fixtures.emulators import JACO_START as START
+from fixtures.emulators import jaco_emulator
 
 # A fake SDK library ---------------------------------------------------------------------------
 
@@ -321,18 +322,10 @@ def test_move_home_waits_for_the_arm_and_then_holds_still(fake: FakeSDK) -> None
 
 # Against the emulator ---------------------------------------------------------------------
 
-#: A bent-elbow pose well away from singularities (rad); the tool is in front of the base.
-START = [4.71, 2.84, 0.0, 0.75, 4.62, 4.48, 4.88]
-
-
 @pytest.fixture
 def emulator() -> Iterator[KinovaEmulator]:
-    context = SimContext()
-    emu = KinovaEmulator(KinovaEmulatorConfig(q0=START), context, "jaco")
-    emu.start()
-    context.add("jaco", emu)
-    yield emu
-    emu.stop()
+    with jaco_emulator() as emu:
+        yield emu
 
 
 @pytest.fixture

@@ -20,9 +20,10 @@ from assistio.lifecycle import Lifecycle, State
 from assistio.messages import ArmCommand, ArmState, GripperCommand, JointCommand
 from assistio.sim import SimContext
 from assistio_sims.ideal_arm import IdealArm, IdealArmConfig
-from assistio_sims.world import WorldSim
+from fixtures.emulators import Q0 as START
+from fixtures.emulators import world_sim
 
-Q0 = np.array([0.0, -1.2, 1.6, -1.97, -1.57, 0.0])
+Q0 = np.array(START)
 
 
 class Recorder(Lifecycle):
@@ -287,14 +288,8 @@ def test_a_failing_stop_on_entering_error_keeps_the_first_error() -> None:
 
 @pytest.fixture
 def context() -> Iterator[SimContext]:
-    ctx = SimContext()
-    sim = WorldSim(WorldSim.Config(arm="generic-6dof", q0=Q0.tolist()), ctx, "world")
-    sim.start()
-    ctx.add("world", sim)
-    try:
-        yield ctx
-    finally:
-        sim.stop()
+    with world_sim() as sim:
+        yield sim.context
 
 
 @pytest.fixture

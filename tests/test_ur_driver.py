@@ -23,24 +23,18 @@ from assistio.errors import DeviceFault
 from assistio.frame import Frame
 from assistio.messages import ArmCommand, JointCommand, Twist
 from assistio.runner import EXIT_ERROR, Runner
-from assistio.sim import SimContext
-from assistio_sims.ur import UR5eEmulator, UR5eEmulatorConfig
+from assistio_sims.ur import UR5eEmulator
 from assistio_ur.client import RTDEClient
 from assistio_ur.driver import UR5e, UR5eConfig
 from assistio_ur.faults import EmergencyStop, LocalControl, ProtectiveStop
+from fixtures.emulators import ur_emulator
 from pipelines import UR_PIPELINE
-
-EPHEMERAL = {"rtde_port": 0, "dashboard_port": 0, "script_port": 0}
 
 
 @pytest.fixture
 def emulator() -> Iterator[UR5eEmulator]:
-    context = SimContext()
-    emu = UR5eEmulator(UR5eEmulatorConfig(**EPHEMERAL), context, "ur")
-    emu.start()
-    context.add("ur", emu)
-    yield emu
-    emu.stop()
+    with ur_emulator() as emu:
+        yield emu
 
 
 @pytest.fixture
@@ -309,16 +303,10 @@ def test_a_second_driver_on_the_same_registers_is_refused(arm: UR5e) -> None:
 
 
 def test_a_powered_off_robot_is_powered_on_only_when_asked() -> None:
-    context = SimContext()
-    emu = UR5eEmulator(UR5eEmulatorConfig(**EPHEMERAL, robot_mode="power_off"), context, "ur")
-    emu.start()
-    context.add("ur", emu)
-    try:
-        refused = UR5e(UR5eConfig(sim="ur"), sim=context)
+    with ur_emulator(robot_mode="power_off") as emu:
+        refused = UR5e(UR5eConfig(sim="ur"), sim=emu.context)
         with pytest.raises(DeviceFault, match=r"POWER_OFF.*power_on = true"):
             refused.configure()
         refused.close()
-        with UR5e(UR5eConfig(sim="ur", power_on=True), sim=context) as ur:
+        with UR5e(UR5eConfig(sim="ur", power_on=True), sim=emu.context) as ur:
             assert ur.robot_state().robot_mode == 7 and ur.robot_state().script_running
-    finally:
-        emu.stop()
