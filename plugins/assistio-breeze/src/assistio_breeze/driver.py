@@ -104,6 +104,7 @@ class Breeze(Interface):
         self._handle = backend.open(path)
         self.path = path
         self._latest = self._zero(clock.now())
+        self._error = None  # the I/O error of an earlier connection: recover() configures again
         self._stop.clear()
         self._thread = clock.Thread(
             target=self._run, name=f"assistio-{self.name}-breeze", daemon=True

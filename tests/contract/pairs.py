@@ -1,0 +1,228 @@
+"""The (driver, emulator) pairs the contract suite runs: one class per device.
+
+A pair says how to start its emulator, how to make its driver, where the emulated arm
+really is (its world) and how to break the link; the tests in this folder are written
+once against that. A pair whose threads all wait through `assistio.clock` runs on the
+simulated clock, so its bounds are exact and no machine load can break them; a pair on
+real sockets (`simulated = False`) runs in real time with generous bounds.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Iterator
+from contextlib import AbstractContextManager, contextmanager
+from typing import ClassVar
+
+import numpy as np
+
+from assistio import clock
+from assistio.arm import Arm
+from assistio.interface import Interface
+from assistio.messages import ArmCommand, JointCommand
+from assistio_breeze.driver import Breeze, BreezeConfig
+from assistio_kinova.driver import Jaco, JacoConfig
+from assistio_kinova.stream import PERIOD
+from assistio_sims.breeze import BreezeEmulator
+from assistio_sims.ideal_arm import IdealArm, IdealArmConfig
+from assistio_sims.kinova import KinovaEmulator
+from assistio_sims.ur import UR5eEmulator
+from assistio_sims.world import World, WorldSim
+from assistio_ur.driver import UR5e, UR5eConfig
+from fixtures.emulators import breeze_emulator, jaco_emulator, ur_emulator, world_sim
+
+#: Slack on real-time bounds: a loaded 2-core machine may run a thread this late.
+REAL_TIME_SLACK = 0.5
+
+
+class ArmPair(ABC):
+    """An arm driver and its emulator."""
+
+    id: ClassVar[str]
+    #: Whether every thread of the pair waits through `assistio.clock`.
+    simulated: ClassVar[bool] = True
+    #: Joint velocities (rad/s) that move the arm visibly and safely from its start pose.
+    velocity: ClassVar[tuple[float, ...]]
+
+    @abstractmethod
+    def running(self) -> AbstractContextManager[None]:
+        """Start the emulator; stop it on the way out."""
+
+    @abstractmethod
+    def make_arm(self, name: str) -> Arm:
+        """The driver, unconfigured, connected to the running emulator when configured."""
+
+    @property
+    @abstractmethod
+    def world(self) -> World:
+        """Where the emulated arm is: the truth the driver's readings are checked against."""
+
+    @abstractmethod
+    def stop_bound(self, arm: Arm) -> float:
+        """Seconds after the last command by which the emulated arm must be at rest."""
+
+    @abstractmethod
+    def disconnect(self) -> None:
+        """Cut the link between driver and arm (cable out, connection closed)."""
+
+    @abstractmethod
+    def reconnect(self) -> None:
+        """Restore the link, so that `recover()` can succeed."""
+
+    def motion(self) -> ArmCommand:
+        """A fresh command that moves the arm."""
+        return ArmCommand(joint=JointCommand(clock.now(), np.array(self.velocity)))
+
+    def at_rest(self) -> bool:
+        """Whether the emulated arm stands still."""
+        return not np.any(self.world.state().dq)
+
+
+
+class IdealArmPair(ArmPair):
+    """The world's arm, commanded directly; its device is the world simulator."""
+
+    id = "ideal-arm"
+    velocity = (0.0, 0.2, 0.0, 0.0, -0.1, 0.0)
+
+    @contextmanager
+    def running(self) -> Iterator[None]:
+        with world_sim() as sim:
+            self.sim: WorldSim = sim
+            yield
+
+    def make_arm(self, name: str) -> Arm:
+        return IdealArm(IdealArmConfig(), name=name, sim=self.sim.context)
+
+    @property
+    def world(self) -> World:
+        return self.sim.world
+
+    def stop_bound(self, arm: Arm) -> float:
+        return arm.command_timeout + 2.0 / self.world.rate_hz  # the world expires it
+
+    def at_rest(self) -> bool:
+        return not self.world.running or super().at_rest()  # a stopped world moves nothing
+
+    def disconnect(self) -> None:
+        self.sim.stop()
+
+    def reconnect(self) -> None:
+        self.sim.start()  # a new world, at the start pose
+
+
+class JacoPair(ArmPair):
+    """The jaco driver loading the Jaco emulator's SDK library."""
+
+    id = "jaco"
+    velocity = (0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.3)
+
+    @contextmanager
+    def running(self) -> Iterator[None]:
+        with jaco_emulator() as emu:
+            self.emu: KinovaEmulator = emu
+            yield
+
+    def make_arm(self, name: str) -> Arm:
+        return Jaco(JacoConfig(sim=self.emu.name), name=name, sim=self.emu.context)
+
+    @property
+    def world(self) -> World:
+        return self.emu.world
+
+    def stop_bound(self, arm: Arm) -> float:
+        # The stream goes silent and erases the FIFO; the controller runs one more cycle.
+        return arm.command_timeout + 2 * PERIOD
+
+    def disconnect(self) -> None:
+        self.emu.unplug()
+
+    def reconnect(self) -> None:
+        self.emu.replug()
+
+
+class UR5ePair(ArmPair):
+    """The ur5e driver and the controller emulator over loopback RTDE (real time)."""
+
+    id = "ur5e"
+    simulated = False
+    velocity = (0.0, 0.0, 0.0, 0.0, 0.1, 0.3)
+
+    @contextmanager
+    def running(self) -> Iterator[None]:
+        with ur_emulator() as emu:
+            self.emu: UR5eEmulator = emu
+            yield
+
+    def make_arm(self, name: str) -> Arm:
+        return UR5e(UR5eConfig(sim=self.emu.name), name=name, sim=self.emu.context)
+
+    @property
+    def world(self) -> World:
+        return self.emu.world
+
+    def stop_bound(self, arm: Arm) -> float:
+        # The control script's watchdog, not command_timeout, holds the last command.
+        return float(arm.description.protocol["watchdog_timeout"]) + REAL_TIME_SLACK
+
+    def disconnect(self) -> None:
+        self.emu.disconnect_clients()
+
+    def reconnect(self) -> None:
+        """The controller's ports stay open: the next connection is accepted."""
+
+
+class InterfacePair(ABC):
+    """An interface driver and its emulator."""
+
+    id: ClassVar[str]
+    simulated: ClassVar[bool] = True
+
+    @abstractmethod
+    def running(self) -> AbstractContextManager[None]:
+        """Start the emulator; stop it on the way out."""
+
+    @abstractmethod
+    def make_interface(self, name: str) -> Interface:
+        """The driver, unconfigured."""
+
+    @abstractmethod
+    def disconnect(self) -> None:
+        """Unplug the device."""
+
+    @abstractmethod
+    def reconnect(self) -> None:
+        """Plug it in again."""
+
+    @abstractmethod
+    def stall(self, seconds: float) -> None:
+        """Connected, but sending nothing for `seconds`."""
+
+
+class BreezePair(InterfacePair):
+    """The breeze driver and the Breeze emulator on the in-process HID bus."""
+
+    id = "breeze"
+
+    @contextmanager
+    def running(self) -> Iterator[None]:
+        with breeze_emulator() as emu:
+            self.emu: BreezeEmulator = emu
+            yield
+
+    def make_interface(self, name: str) -> Interface:
+        return Breeze(BreezeConfig(transport="inprocess"), name=name)
+
+    def disconnect(self) -> None:
+        self.emu.unplug()
+
+    def reconnect(self) -> None:
+        self.emu.start()
+
+    def stall(self, seconds: float) -> None:
+        self.emu.stall(seconds)
+
+
+#: Every pair the suite runs: a new device adds its class here, and nothing else.
+ARM_PAIRS: list[type[ArmPair]] = [IdealArmPair, JacoPair, UR5ePair]
+INTERFACE_PAIRS: list[type[InterfacePair]] = [BreezePair]
