@@ -21,6 +21,7 @@ import pytest
 from assistio import config
 from assistio.errors import DeviceFault
 from assistio.frame import Frame
+from assistio.lifecycle import State
 from assistio.messages import ArmCommand, JointCommand, Twist
 from assistio.runner import EXIT_ERROR, Runner
 from assistio_sims.ur import UR5eEmulator
@@ -219,6 +220,35 @@ def test_a_protective_stop_while_active_raises_in_check_and_shows_in_faults(arm:
     assert "safety PROTECTIVE_STOP" in arm.read().faults
 
 
+def test_after_a_protective_stop_recover_works_once_it_is_unlocked() -> None:
+    with ur_emulator(unlock_delay=0.0) as emu, UR5e(
+        UR5eConfig(sim="ur"), sim=emu.context
+    ) as ur:
+        ur.activate()
+        for _ in range(20):
+            ur.next_state()
+            ur.write(joint(0, 0, 0, 0, 0, 0.2))
+        emu.protective_stop("test: collision")
+        with pytest.raises(ProtectiveStop):
+            for _ in range(50):
+                ur.next_state()
+                ur.check()
+        assert ur.state is State.ERROR and isinstance(ur.error, ProtectiveStop)
+        with pytest.raises(ProtectiveStop, match="unlock"):
+            ur.recover()  # still stopped: the controller refuses, the arm stays in ERROR
+        assert ur.state is State.ERROR
+        assert emu.controller.unlock_protective_stop()  # the cause inspected and removed
+        ur.recover()
+        assert (ur.state, ur.error) == (State.INACTIVE, None)
+        ur.activate()
+        for _ in range(100):
+            ur.next_state()
+            ur.write(joint(0, 0, 0, 0, 0, 0.2))
+        ur.check()
+        assert ur.read().dq[5] == pytest.approx(0.2)
+        assert ur.robot_state().script_running
+
+
 @pytest.mark.parametrize(
     ("inject", "error", "match"),
     [
@@ -261,7 +291,7 @@ def test_a_connection_lost_while_active_is_a_fault_and_never_resumed(arm: UR5e) 
     time.sleep(0.2)
     with pytest.raises(DeviceFault, match="lost while active"):
         arm.check()
-    assert arm.reconnects == 0
+    assert arm.reconnects == 0 and arm.state is State.ERROR
 
 
 def test_a_stalled_stream_while_active_is_a_fault(arm: UR5e) -> None:
