@@ -22,7 +22,13 @@ from enum import Enum
 from types import TracebackType
 from typing import Self, TypeVar
 
-from assistio.errors import DeviceFault, DeviceNotFoundError, LifecycleError, ProtocolError
+from assistio.errors import (
+    AssistioError,
+    DeviceFault,
+    DeviceNotFoundError,
+    LifecycleError,
+    ProtocolError,
+)
 
 __all__ = ["DEVICE_ERRORS", "Lifecycle", "State"]
 
@@ -55,14 +61,14 @@ class Lifecycle:
 
     def __init__(self) -> None:
         self._state = State.UNCONFIGURED
-        self._failure: BaseException | None = None
+        self._failure: AssistioError | None = None
 
     @property
     def state(self) -> State:
         return self._state
 
     @property
-    def error(self) -> BaseException | None:
+    def error(self) -> AssistioError | None:
         """The device error that moved the device to ERROR; None in every other state."""
         return self._failure
 
@@ -80,28 +86,20 @@ class Lifecycle:
                 f"{self.name}: cannot {verb} while {self._where()}{self._hint()}"
             ) from None
 
-    def _run_hook(self, hook: Callable[[], None]) -> None:
-        """Run a transition hook; a device error in it moves to ERROR (the hook cleaned up)."""
-        try:
-            hook()
-        except DEVICE_ERRORS as exc:
-            self._fail(exc, stop=False)
-            raise
-
     def configure(self) -> None:
         target = self._transition("configure")
-        self._run_hook(self._on_configure)
+        self._reporting(self._on_configure)
         self._state = target
 
     def activate(self) -> None:
         target = self._transition("activate")
-        self._run_hook(self._on_activate)
+        self._reporting(self._on_activate)
         self._state = target
 
     def deactivate(self) -> None:
         target = self._transition("deactivate")
         try:
-            self._run_hook(self._on_deactivate)
+            self._reporting(self._on_deactivate, stop=False)  # this is the stop
         finally:
             if self._state is State.ACTIVE:
                 self._state = target
@@ -132,7 +130,7 @@ class Lifecycle:
     def check(self) -> None:
         """Raise the fault of a device in ERROR, or the one the driver reports now (a dead
         I/O thread, a lost connection, a safety stop): called every tick."""
-        if self._state is State.ERROR and self._failure is not None:
+        if self._failure is not None:  # set in ERROR only
             raise self._failure
         self._reporting(self._check)
 
@@ -147,16 +145,17 @@ class Lifecycle:
         if self._state not in (State.INACTIVE, State.ACTIVE, State.ERROR):
             self.require_active(what)
 
-    def _reporting(self, call: Callable[[], T]) -> T:
-        """Call into the driver; a device error it raises moves the device to ERROR."""
+    def _reporting(self, call: Callable[[], T], *, stop: bool = True) -> T:
+        """Call into the driver (a hook, a read, a write, a check); a device error it raises
+        moves the device to ERROR, after the safe stop if it was active and `stop`."""
         try:
             return call()
         except DEVICE_ERRORS as exc:
-            self._fail(exc, stop=True)
+            self._fail(exc, stop=stop)
             raise
 
-    def _fail(self, error: BaseException, *, stop: bool) -> None:
-        """Enter ERROR with `error` (the first one is kept); an active device stops first."""
+    def _fail(self, error: AssistioError, *, stop: bool) -> None:
+        """Enter ERROR with `error` (the first one is kept)."""
         if self._state in (State.ERROR, State.CLOSED):
             return
         was_active = self._state is State.ACTIVE
