@@ -21,7 +21,6 @@ from assistio.errors import (
     ConfigurationError,
     DeviceFault,
     DeviceNotFoundError,
-    LifecycleError,
     ProtocolError,
 )
 from assistio.runner import EXIT_OK, Runner
@@ -303,22 +302,6 @@ def test_nothing_plugged_is_device_not_found_with_what_to_do(
     assert "no HID devices are connected" in message and "vendor_id" in message
     with pytest.raises(DeviceNotFoundError, match="inprocess:elsewhere is not plugged in"):
         driver(path="inprocess:elsewhere")
-
-
-def test_lifecycle(emulator: Emulators) -> None:
-    breeze = Breeze(BreezeConfig(transport="inprocess"), name="breeze")
-    assert breeze.info.channels == ("pressure_pa", "pressure")  # without connecting
-    with pytest.raises(LifecycleError):
-        breeze.read()
-    breeze.close()
-    breeze.close()
-    emulator()
-    with Breeze(BreezeConfig(transport="inprocess"), name="breeze") as live:
-        live.activate()
-        live.read()
-    live.close()
-    with pytest.raises(LifecycleError):
-        live.read()
 
 
 # A stalled device stops the arm through the safety stage ------------------------------------

@@ -1,5 +1,6 @@
-"""The device lifecycle: legal and illegal transitions, idempotent close, and what an arm
-may do in each state (with the ideal arm moving a running simulated world)."""
+"""The device lifecycle: legal and illegal transitions, idempotent close, ERROR and
+recover, and the ideal arm's stop command. What every driver owes the lifecycle against
+its emulator is the contract suite's (tests/contract)."""
 
 from __future__ import annotations
 
@@ -20,10 +21,7 @@ from assistio.lifecycle import Lifecycle, State
 from assistio.messages import ArmCommand, ArmState, GripperCommand, JointCommand
 from assistio.sim import SimContext
 from assistio_sims.ideal_arm import IdealArm, IdealArmConfig
-from fixtures.emulators import Q0 as START
 from fixtures.emulators import world_sim
-
-Q0 = np.array(START)
 
 
 class Recorder(Lifecycle):
@@ -310,74 +308,6 @@ def _velocity(*values: float) -> ArmCommand:
 def _settled(arm: IdealArm, wait: float = 0.03) -> ArmState:
     time.sleep(wait)
     return arm.read()
-
-
-def test_arm_refuses_commands_outside_active(arm: IdealArm) -> None:
-    command = _velocity(0.1, 0, 0, 0, 0, 0)
-    with pytest.raises(LifecycleError, match="arm: read while unconfigured"):
-        arm.read()
-    with pytest.raises(LifecycleError, match="arm: write while unconfigured"):
-        arm.write(command)
-
-    arm.configure()
-    state = arm.read()  # configure reads, it never moves
-    np.testing.assert_allclose(state.q, Q0)
-    with pytest.raises(LifecycleError, match="arm: write while inactive, not active"):
-        arm.write(command)
-
-    arm.activate()
-    arm.deactivate()
-    with pytest.raises(LifecycleError, match="arm: write while inactive"):
-        arm.write(command)
-
-    arm.close()
-    with pytest.raises(LifecycleError, match="arm: write while closed"):
-        arm.write(command)
-    with pytest.raises(LifecycleError, match="arm: read while closed"):
-        arm.read()
-    # Nothing reached the world from any refused write.
-    world = arm.sim.get("world").world  # type: ignore[union-attr]
-    np.testing.assert_allclose(world.state().q, Q0)
-
-
-def test_activation_holds_the_measured_state_then_commands_move(arm: IdealArm) -> None:
-    arm.configure()
-    arm.activate()
-    assert arm.state is State.ACTIVE
-    first = arm.read()
-    np.testing.assert_allclose(first.q, Q0)
-    np.testing.assert_array_equal(first.dq, np.zeros(6))
-    later = _settled(arm)
-    np.testing.assert_allclose(later.q, Q0)
-    np.testing.assert_array_equal(later.dq, np.zeros(6))
-
-    sent = arm.write(_velocity(0.2, 0, 0, 0, -0.1, 0))
-    assert sent.joint is not None
-    np.testing.assert_allclose(sent.joint.values, [0.2, 0, 0, 0, -0.1, 0])
-    start = time.monotonic()
-    moving = _settled(arm, 0.05)
-    elapsed = time.monotonic() - start
-    np.testing.assert_allclose(moving.dq, [0.2, 0, 0, 0, -0.1, 0], atol=1e-9)
-    travelled = moving.q - Q0
-    assert 0.2 * 0.005 < travelled[0] <= 0.2 * (elapsed + 0.01)
-    assert travelled[4] == pytest.approx(-0.5 * travelled[0], rel=0.05)
-    np.testing.assert_allclose(travelled[[1, 2, 3, 5]], 0.0, atol=1e-12)
-
-
-def test_resumed_arm_does_not_replay_the_old_command(arm: IdealArm) -> None:
-    arm.configure()
-    arm.activate()
-    arm.write(_velocity(0, 0.3, 0, 0, 0, 0))
-    _settled(arm)
-    arm.deactivate()
-    stopped = _settled(arm)
-    np.testing.assert_array_equal(stopped.dq, np.zeros(6))
-    assert stopped.q[1] > Q0[1]
-
-    arm.activate()
-    resumed = _settled(arm)
-    np.testing.assert_array_equal(resumed.dq, np.zeros(6))
-    np.testing.assert_allclose(resumed.q, stopped.q)
 
 
 def test_stop_command_and_close_stop_the_world(arm: IdealArm, context: SimContext) -> None:

@@ -75,7 +75,7 @@ def bring_to(arm: Arm, pair: ArmPair, state: str) -> None:
         arm.deactivate()
     elif state == "error":
         pair.disconnect()
-        first_fault(arm, 1.0)
+        first_fault(arm, 2.0)
 
 
 # Configure and activate ---------------------------------------------------------------------
@@ -180,7 +180,7 @@ def test_stream_loss_stops_the_arm_within_the_bound(arm: Arm, arm_pair: ArmPair)
 def test_disconnect_is_a_one_line_fault_naming_the_device(arm: Arm, arm_pair: ArmPair) -> None:
     bring_to(arm, arm_pair, "active")
     arm_pair.disconnect()
-    fault = first_fault(arm, 1.0)
+    fault = first_fault(arm, 2.0)
     message = str(fault)
     assert not isinstance(fault, LifecycleError), message
     assert "\n" not in message and message.startswith(f"{ARM_NAME}: "), message

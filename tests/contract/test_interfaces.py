@@ -61,6 +61,7 @@ def bring_to(interface: Interface, pair: InterfacePair, state: str) -> None:
 def test_samples_are_read_once_configured_and_in_every_state_after(
     interface: Interface,
 ) -> None:
+    assert interface.info.channels and interface.info.rate_hz > 0  # known before connecting
     with pytest.raises(LifecycleError, match=rf"^{INTERFACE_NAME}: read while unconfigured"):
         interface.read()
     interface.configure()
