@@ -6,6 +6,8 @@ emulated arm really is (the pair's world), never by what the driver says it sent
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
@@ -13,7 +15,7 @@ from assistio import clock
 from assistio.arm import Arm
 from assistio.errors import AssistioError, LifecycleError
 from assistio.lifecycle import State
-from assistio.messages import ArmCommand
+from assistio.messages import ArmCommand, JointCommand
 from contract.conftest import ARM_NAME
 from contract.pairs import ArmPair
 
@@ -134,6 +136,26 @@ def test_a_command_in_error_raises(arm: Arm, arm_pair: ArmPair) -> None:
         arm.write(arm_pair.motion())
     with pytest.raises(LifecycleError, match=rf"^{ARM_NAME}: cannot activate while in error"):
         arm.activate()
+
+
+@pytest.mark.parametrize(
+    "values",
+    [lambda v: np.full_like(v, np.nan), lambda v: np.full_like(v, np.inf), lambda v: v[:-1]],
+    ids=["nan", "inf", "one-short"],
+)
+def test_a_malformed_command_is_refused_and_never_reaches_the_arm(
+    arm: Arm, arm_pair: ArmPair, values: Callable[[np.ndarray], np.ndarray]
+) -> None:
+    bring_to(arm, arm_pair, "active")
+    good = arm_pair.motion()
+    assert good.joint is not None
+    bad = ArmCommand(joint=JointCommand(good.joint.t, values(good.joint.values)))
+    with pytest.raises(ValueError, match=rf"^{ARM_NAME}: "):
+        arm.write(bad)
+    assert arm.state is State.ACTIVE  # a caller's mistake, not a device fault
+    samples = watch(arm_pair, arm_pair.stop_bound(arm) + 0.1)
+    assert all(np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) for _, q, dq in samples)
+    assert arm_pair.at_rest()  # the last good command expired; the bad one never ran
 
 
 # Stale commands -----------------------------------------------------------------------------

@@ -114,14 +114,17 @@ class IdealArm(Arm):
     def _write(self, command: ArmCommand) -> ArmCommand:
         world = self.world
         sent = ArmCommand()
-        if command.joint is not None:
-            if command.joint.mode != "velocity":
-                raise ConfigurationError(f"{self.name}: accepts joint velocities only")
-            world.set_joint_velocity(command.joint.values, max_age=self.command_timeout)
-            sent.joint = command.joint
-        if command.gripper is not None:
-            world.set_gripper_velocity(command.gripper.velocity, max_age=self.command_timeout)
-            sent.gripper = command.gripper
+        try:
+            if command.joint is not None:
+                if command.joint.mode != "velocity":
+                    raise ConfigurationError(f"{self.name}: accepts joint velocities only")
+                world.set_joint_velocity(command.joint.values, max_age=self.command_timeout)
+                sent.joint = command.joint
+            if command.gripper is not None:
+                world.set_gripper_velocity(command.gripper.velocity, max_age=self.command_timeout)
+                sent.gripper = command.gripper
+        except ValueError as exc:  # the world refused it (wrong length, not finite)
+            raise ValueError(f"{self.name}: {exc}") from None
         return sent
 
     def _stop(self, command: ArmCommand) -> ArmCommand:
