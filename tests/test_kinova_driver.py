@@ -221,6 +221,21 @@ def test_a_failing_call_in_the_stream_thread_is_reraised_by_check(fake: FakeSDK)
             arm.write(joint(0, 0, 0, 0, 0, 0, 0.1))
 
 
+def test_a_fault_in_activate_is_an_error_that_recover_clears(fake: FakeSDK) -> None:
+    with Jaco(JacoConfig(library="fake")) as arm:
+        fake.codes["StartControlAPI"] = 1022
+        with pytest.raises(KinovaDeviceFault, match=r"^arm: .*StartControlAPI\(\) returned 1022"):
+            arm.activate()
+        assert arm.state is State.ERROR
+        del fake.codes["StartControlAPI"]
+        fake.calls.clear()
+        arm.recover()  # the API closed and opened again
+        assert fake.calls[:2] == ["CloseAPI", "InitAPI"] and arm.state is State.INACTIVE
+        arm.activate()
+        arm.write(joint(0.1, 0, 0, 0, 0, 0, 0))
+        arm.check()
+
+
 # Configuration ----------------------------------------------------------------------------
 
 

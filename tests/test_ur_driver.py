@@ -284,6 +284,30 @@ def test_a_connection_lost_while_inactive_is_reestablished(
         ur.check()
 
 
+def test_a_controller_that_stays_away_is_an_error_until_it_is_back_and_recovered() -> None:
+    with ur_emulator() as emu:
+        ur = UR5e(
+            UR5eConfig(sim="ur", reconnect_attempts=2, reconnect_backoff=0.01), sim=emu.context
+        )
+        ur.configure()
+        emu.stop()  # the controller goes away while the arm is inactive
+        deadline = time.monotonic() + 5.0
+        with pytest.raises(DeviceFault, match="2 reconnect attempts failed"):
+            while time.monotonic() < deadline:
+                ur.check()
+                time.sleep(0.01)
+        assert ur.state is State.ERROR
+        emu.start()  # back, on new ports: recover asks the emulator again
+        ur.recover()
+        ur.activate()
+        for _ in range(50):
+            ur.next_state()
+            ur.write(joint(0, 0, 0, 0, 0, 0.1))
+        ur.check()
+        assert ur.read().dq[5] == pytest.approx(0.1)
+        ur.close()
+
+
 def test_a_connection_lost_while_active_is_a_fault_and_never_resumed(arm: UR5e) -> None:
     arm.activate()
     arm.write(joint(0, 0, 0, 0, 0, 0.1))
