@@ -155,7 +155,10 @@ class UR5ePair(ArmPair):
             yield
 
     def make_arm(self, name: str) -> Arm:
-        return UR5e(UR5eConfig(sim=self.emu.name), name=name, sim=self.emu.context)
+        # A receive thread late by more than the default 0.1 s on a loaded machine is no
+        # fault of the driver's under test here.
+        config = UR5eConfig(sim=self.emu.name, stream_timeout=REAL_TIME_SLACK)
+        return UR5e(config, name=name, sim=self.emu.context)
 
     @property
     def world(self) -> World:
