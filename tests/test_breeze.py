@@ -9,6 +9,7 @@ from __future__ import annotations
 import random
 import time
 from collections.abc import Callable, Iterator
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,6 @@ from assistio.errors import (
     ConfigurationError,
     DeviceFault,
     DeviceNotFoundError,
-    LifecycleError,
     ProtocolError,
 )
 from assistio.runner import EXIT_OK, Runner
@@ -28,6 +28,7 @@ from assistio.sim import SimContext, Simulator
 from assistio_breeze.driver import Breeze, BreezeConfig
 from assistio_breeze.report import CorruptReport, ReportLayout, TruncatedReport, decode
 from assistio_sims.breeze import BreezeEmulator, BreezeEmulatorConfig
+from fixtures.emulators import breeze_emulator
 
 PROTOCOL = devices.load("breeze").protocol
 LAYOUT = ReportLayout.from_protocol(PROTOCOL)
@@ -101,19 +102,12 @@ Emulators = Callable[..., BreezeEmulator]
 
 @pytest.fixture
 def emulator() -> Iterator[Emulators]:
-    started: list[BreezeEmulator] = []
+    with ExitStack() as started:
 
-    def make(context: SimContext | None = None, **options: Any) -> BreezeEmulator:
-        emu = BreezeEmulator(
-            BreezeEmulatorConfig(**options), context or SimContext(), "breeze"
-        )
-        emu.start()
-        started.append(emu)
-        return emu
+        def make(context: SimContext | None = None, **options: Any) -> BreezeEmulator:
+            return started.enter_context(breeze_emulator(context, **options))
 
-    yield make
-    for emu in started:
-        emu.stop()
+        yield make
 
 
 @pytest.fixture
@@ -308,22 +302,6 @@ def test_nothing_plugged_is_device_not_found_with_what_to_do(
     assert "no HID devices are connected" in message and "vendor_id" in message
     with pytest.raises(DeviceNotFoundError, match="inprocess:elsewhere is not plugged in"):
         driver(path="inprocess:elsewhere")
-
-
-def test_lifecycle(emulator: Emulators) -> None:
-    breeze = Breeze(BreezeConfig(transport="inprocess"), name="breeze")
-    assert breeze.info.channels == ("pressure_pa", "pressure")  # without connecting
-    with pytest.raises(LifecycleError):
-        breeze.read()
-    breeze.close()
-    breeze.close()
-    emulator()
-    with Breeze(BreezeConfig(transport="inprocess"), name="breeze") as live:
-        live.activate()
-        live.read()
-    live.close()
-    with pytest.raises(LifecycleError):
-        live.read()
 
 
 # A stalled device stops the arm through the safety stage ------------------------------------

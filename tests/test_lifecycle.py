@@ -1,5 +1,6 @@
-"""The device lifecycle: legal and illegal transitions, idempotent close, and what an arm
-may do in each state (with the ideal arm moving a running simulated world)."""
+"""The device lifecycle: legal and illegal transitions, idempotent close, ERROR and
+recover, and the ideal arm's stop command. What every driver owes the lifecycle against
+its emulator is the contract suite's (tests/contract)."""
 
 from __future__ import annotations
 
@@ -9,30 +10,41 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from assistio.errors import LifecycleError
+from assistio.errors import (
+    ConfigurationError,
+    DeviceFault,
+    DeviceNotFoundError,
+    LifecycleError,
+    ProtocolError,
+)
 from assistio.lifecycle import Lifecycle, State
 from assistio.messages import ArmCommand, ArmState, GripperCommand, JointCommand
 from assistio.sim import SimContext
 from assistio_sims.ideal_arm import IdealArm, IdealArmConfig
-from assistio_sims.world import WorldSim
-
-Q0 = np.array([0.0, -1.2, 1.6, -1.97, -1.57, 0.0])
+from fixtures.emulators import world_sim
 
 
 class Recorder(Lifecycle):
-    """Records every hook; `fail` names a hook that raises after being recorded."""
+    """Records every hook; `fail` names a hook that raises `raises` after being recorded,
+    `fault` is what `check()` reports."""
 
     name = "recorder"
 
-    def __init__(self, fail: str | None = None) -> None:
+    def __init__(self, fail: str | None = None, raises: type[Exception] = RuntimeError) -> None:
         super().__init__()
         self.calls: list[str] = []
         self.fail = fail
+        self.raises = raises
+        self.fault: Exception | None = None
 
     def _hook(self, verb: str) -> None:
         self.calls.append(verb)
         if verb == self.fail:
-            raise RuntimeError(f"{verb} failed")
+            raise self.raises(f"recorder: {verb} failed")
+
+    def _check(self) -> None:
+        if self.fault is not None:
+            raise self.fault
 
     def _on_configure(self) -> None:
         self._hook("configure")
@@ -159,19 +171,123 @@ def test_context_manager_configures_and_closes() -> None:
     assert failing.calls == ["configure", "close"]
 
 
+# -- ERROR and recover ------------------------------------------------------------------------
+
+
+def _in_error(fault: Exception) -> Recorder:
+    device = Recorder()
+    device.configure()
+    device.activate()
+    device.fault = fault
+    with pytest.raises(type(fault)):
+        device.check()
+    return device
+
+
+@pytest.mark.parametrize("error", [DeviceFault, DeviceNotFoundError, ProtocolError])
+def test_a_device_error_reported_by_check_moves_to_error_after_a_stop(
+    error: type[Exception],
+) -> None:
+    fault = error("recorder: cable out")
+    device = _in_error(fault)
+    assert (device.state, device.error) == (State.ERROR, fault)
+    assert device.calls == ["configure", "activate", "deactivate"]  # stopped on the way
+    with pytest.raises(error, match="cable out"):
+        device.check()  # the fault stays reported until recovered
+    device.fault = None
+    with pytest.raises(error):
+        device.check()
+
+
+@pytest.mark.parametrize("verb", ["configure", "activate", "deactivate"])
+def test_a_device_error_in_a_hook_moves_to_error_without_a_second_stop(verb: str) -> None:
+    device = Recorder(fail=verb, raises=DeviceFault)
+    steps = ["configure", "activate", "deactivate"]
+    for step in steps[: steps.index(verb)]:
+        getattr(device, step)()
+    with pytest.raises(DeviceFault, match=f"{verb} failed"):
+        getattr(device, verb)()
+    assert device.state is State.ERROR and str(device.error) == f"recorder: {verb} failed"
+    assert device.calls == steps[: steps.index(verb) + 1]
+
+
+@pytest.mark.parametrize("verb", ["configure", "activate", "deactivate"])
+def test_other_errors_in_a_hook_never_enter_error(verb: str) -> None:
+    device = Recorder(fail=verb, raises=ConfigurationError)
+    steps = ["configure", "activate", "deactivate"]
+    for step in steps[: steps.index(verb)]:
+        getattr(device, step)()
+    with pytest.raises(ConfigurationError):
+        getattr(device, verb)()
+    assert device.state is not State.ERROR and device.error is None
+
+
+def test_in_error_nothing_but_recover_and_close_is_allowed() -> None:
+    device = _in_error(DeviceFault("recorder: stop"))
+    for verb in ("configure", "activate", "deactivate"):
+        with pytest.raises(LifecycleError) as info:
+            getattr(device, verb)()
+        assert str(info.value) == (
+            f"recorder: cannot {verb} while in error; recover() or close() first"
+        )
+    with pytest.raises(LifecycleError) as info:
+        device.require_active()
+    assert str(info.value) == (
+        "recorder: command while in error, not active; recover() or close() first"
+    )
+    device.require_readable()  # reading shows what the device reports
+    assert device.state is State.ERROR
+    device.close()
+    device.close()
+    assert (device.state, device.error) == (State.CLOSED, None)
+    assert device.calls == ["configure", "activate", "deactivate", "close"]
+
+
+def test_recover_releases_then_configures_again() -> None:
+    device = _in_error(DeviceFault("recorder: stop"))
+    device.fault = None
+    device.recover()
+    assert (device.state, device.error) == (State.INACTIVE, None)
+    device.activate()
+    device.check()
+    assert device.calls == [
+        "configure", "activate", "deactivate", "close", "configure", "activate"
+    ]
+    with pytest.raises(LifecycleError, match="recorder: cannot recover while active"):
+        device.recover()
+
+
+def test_recover_while_the_fault_persists_stays_in_error_with_the_new_fault() -> None:
+    device = _in_error(DeviceFault("recorder: stop"))
+    device.fail, device.raises = "configure", DeviceNotFoundError
+    with pytest.raises(DeviceNotFoundError, match="configure failed"):
+        device.recover()
+    assert device.state is State.ERROR and isinstance(device.error, DeviceNotFoundError)
+    device.fail = None
+    device.recover()
+    assert device.state is State.INACTIVE
+
+
+def test_a_failing_stop_on_entering_error_keeps_the_first_error() -> None:
+    device = Recorder(fail="deactivate")
+    device.configure()
+    device.activate()
+    device.fault = DeviceFault("recorder: link lost")
+    with pytest.raises(DeviceFault, match="link lost") as info:
+        device.check()
+    assert device.error is info.value and device.state is State.ERROR
+    assert info.value.__notes__ == [
+        "recorder: the stop on entering ERROR failed too: recorder: deactivate failed"
+    ]
+
+
 # -- an arm in a simulated world -------------------------------------------------------------
 
 
 @pytest.fixture
 def context() -> Iterator[SimContext]:
-    ctx = SimContext()
-    sim = WorldSim(WorldSim.Config(arm="generic-6dof", q0=Q0.tolist()), ctx, "world")
-    sim.start()
-    ctx.add("world", sim)
-    try:
-        yield ctx
-    finally:
-        sim.stop()
+    with world_sim() as sim:
+        yield sim.context
 
 
 @pytest.fixture
@@ -192,74 +308,6 @@ def _velocity(*values: float) -> ArmCommand:
 def _settled(arm: IdealArm, wait: float = 0.03) -> ArmState:
     time.sleep(wait)
     return arm.read()
-
-
-def test_arm_refuses_commands_outside_active(arm: IdealArm) -> None:
-    command = _velocity(0.1, 0, 0, 0, 0, 0)
-    with pytest.raises(LifecycleError, match="arm: read while unconfigured"):
-        arm.read()
-    with pytest.raises(LifecycleError, match="arm: write while unconfigured"):
-        arm.write(command)
-
-    arm.configure()
-    state = arm.read()  # configure reads, it never moves
-    np.testing.assert_allclose(state.q, Q0)
-    with pytest.raises(LifecycleError, match="arm: write while inactive, not active"):
-        arm.write(command)
-
-    arm.activate()
-    arm.deactivate()
-    with pytest.raises(LifecycleError, match="arm: write while inactive"):
-        arm.write(command)
-
-    arm.close()
-    with pytest.raises(LifecycleError, match="arm: write while closed"):
-        arm.write(command)
-    with pytest.raises(LifecycleError, match="arm: read while closed"):
-        arm.read()
-    # Nothing reached the world from any refused write.
-    world = arm.sim.get("world").world  # type: ignore[union-attr]
-    np.testing.assert_allclose(world.state().q, Q0)
-
-
-def test_activation_holds_the_measured_state_then_commands_move(arm: IdealArm) -> None:
-    arm.configure()
-    arm.activate()
-    assert arm.state is State.ACTIVE
-    first = arm.read()
-    np.testing.assert_allclose(first.q, Q0)
-    np.testing.assert_array_equal(first.dq, np.zeros(6))
-    later = _settled(arm)
-    np.testing.assert_allclose(later.q, Q0)
-    np.testing.assert_array_equal(later.dq, np.zeros(6))
-
-    sent = arm.write(_velocity(0.2, 0, 0, 0, -0.1, 0))
-    assert sent.joint is not None
-    np.testing.assert_allclose(sent.joint.values, [0.2, 0, 0, 0, -0.1, 0])
-    start = time.monotonic()
-    moving = _settled(arm, 0.05)
-    elapsed = time.monotonic() - start
-    np.testing.assert_allclose(moving.dq, [0.2, 0, 0, 0, -0.1, 0], atol=1e-9)
-    travelled = moving.q - Q0
-    assert 0.2 * 0.005 < travelled[0] <= 0.2 * (elapsed + 0.01)
-    assert travelled[4] == pytest.approx(-0.5 * travelled[0], rel=0.05)
-    np.testing.assert_allclose(travelled[[1, 2, 3, 5]], 0.0, atol=1e-12)
-
-
-def test_resumed_arm_does_not_replay_the_old_command(arm: IdealArm) -> None:
-    arm.configure()
-    arm.activate()
-    arm.write(_velocity(0, 0.3, 0, 0, 0, 0))
-    _settled(arm)
-    arm.deactivate()
-    stopped = _settled(arm)
-    np.testing.assert_array_equal(stopped.dq, np.zeros(6))
-    assert stopped.q[1] > Q0[1]
-
-    arm.activate()
-    resumed = _settled(arm)
-    np.testing.assert_array_equal(resumed.dq, np.zeros(6))
-    np.testing.assert_allclose(resumed.q, stopped.q)
 
 
 def test_stop_command_and_close_stop_the_world(arm: IdealArm, context: SimContext) -> None:

@@ -11,7 +11,7 @@ import numpy as np
 
 from assistio import clock, devices
 from assistio.arm import Arm, ArmCapabilities, CommandMode
-from assistio.errors import ConfigurationError, DeviceNotFoundError
+from assistio.errors import ConfigurationError, DeviceFault, DeviceNotFoundError
 from assistio.messages import ArmCommand, ArmState, GripperCommand, JointCommand
 from assistio.plugin import PluginConfig
 from assistio.sim import SimContext
@@ -87,6 +87,20 @@ class IdealArm(Arm):
         world.set_joint_velocity(np.zeros(world.model.dof))
         world.set_gripper_velocity(0.0)
 
+    def _check(self) -> None:
+        """The world is this arm's device: its stopping or failing is a lost connection."""
+        world = self._world
+        if world is None:
+            return
+        config: IdealArmConfig = self.config  # type: ignore[assignment]
+        where = f"{self.name}: the simulated world [sim.{config.world}]"
+        try:
+            world.check()
+        except Exception as exc:
+            raise DeviceFault(f"{where} failed: {type(exc).__name__}: {exc}") from exc
+        if not world.running:
+            raise DeviceFault(f"{where} stopped")
+
     def _on_close(self) -> None:
         if self._world is not None:
             self._world.set_joint_velocity(np.zeros(self._world.model.dof))
@@ -100,14 +114,17 @@ class IdealArm(Arm):
     def _write(self, command: ArmCommand) -> ArmCommand:
         world = self.world
         sent = ArmCommand()
-        if command.joint is not None:
-            if command.joint.mode != "velocity":
-                raise ConfigurationError(f"{self.name}: accepts joint velocities only")
-            world.set_joint_velocity(command.joint.values, max_age=self.command_timeout)
-            sent.joint = command.joint
-        if command.gripper is not None:
-            world.set_gripper_velocity(command.gripper.velocity, max_age=self.command_timeout)
-            sent.gripper = command.gripper
+        try:
+            if command.joint is not None:
+                if command.joint.mode != "velocity":
+                    raise ConfigurationError(f"{self.name}: accepts joint velocities only")
+                world.set_joint_velocity(command.joint.values, max_age=self.command_timeout)
+                sent.joint = command.joint
+            if command.gripper is not None:
+                world.set_gripper_velocity(command.gripper.velocity, max_age=self.command_timeout)
+                sent.gripper = command.gripper
+        except ValueError as exc:  # the world refused it (wrong length, not finite)
+            raise ValueError(f"{self.name}: {exc}") from None
         return sent
 
     def _stop(self, command: ArmCommand) -> ArmCommand:
