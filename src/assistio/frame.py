@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -95,12 +96,15 @@ class Frame:
 
     def changed_since(self, snapshot: tuple[Any, ...]) -> list[str]:
         """The signals whose value is not the same object as in `snapshot`."""
-        changed = [s for s, old in zip(STANDARD_SIGNALS, snapshot, strict=False)
-                   if getattr(self, s) is not old]  # fmt: skip
-        before = dict(snapshot[len(STANDARD_SIGNALS):])
-        if before or self.data:
-            changed += [k for k in before.keys() | self.data.keys()
-                        if before.get(k) is not self.data.get(k)]  # fmt: skip
+        now = self.snapshot()
+        if len(now) == len(snapshot) and all(map(operator.is_, now, snapshot)):
+            return []  # the common case, checked in C
+        n = len(STANDARD_SIGNALS)
+        changed = [s for s, a, b in zip(STANDARD_SIGNALS, now, snapshot, strict=False)
+                   if a is not b]  # fmt: skip
+        before = dict(snapshot[n:])
+        changed += [k for k in before.keys() | self.data.keys()
+                    if before.get(k) is not self.data.get(k)]  # fmt: skip
         return changed
 
     def annotate(self, stage: str, **values: Any) -> None:

@@ -78,9 +78,10 @@ class _Refused(Exception):
 
 
 def _finite(values: Vector) -> bool:
-    # One C call: the sum is non-finite when any element is (or the values are absurd,
-    # beyond 1e308, which deserves a stop as much).
-    return math.isfinite(values.sum())
+    # One C call, cheaper than sum() for short vectors: the dot product is non-finite when
+    # any element is (or when the values are absurd, beyond 1e154, which deserves a stop
+    # as much).
+    return math.isfinite(values.dot(values))
 
 
 def _scale_to_norm(v: Vector, limit: float) -> Vector:
