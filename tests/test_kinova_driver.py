@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from assistio import config, devices
-from assistio.errors import DeviceFault, DeviceNotFoundError, ProtocolError
+from assistio.errors import DeviceFault, DeviceNotFoundError, LifecycleError, ProtocolError
 from assistio.frame import Frame
+from assistio.lifecycle import State
 from assistio.messages import ArmCommand, GripperCommand, JointCommand, Twist
 from assistio.runner import EXIT_OK, Runner
-from assistio.sim import SimContext
 from assistio_kinova import sdk
 from assistio_kinova.driver import ENV_VAR, Jaco, JacoConfig
 from assistio_kinova.errors import (
@@ -36,7 +36,9 @@ from assistio_kinova.errors import (
 )
 from assistio_kinova.sdk import HandMode, PositionType
 from assistio_kinova.units import FingerScale, degrees, radians, values
-from assistio_sims.kinova import KinovaEmulator, KinovaEmulatorConfig
+from assistio_sims.kinova import KinovaEmulator
+from fixtures.emulators import JACO_START as START
+from fixtures.emulators import jaco_emulator
 
 # A fake SDK library ---------------------------------------------------------------------------
 
@@ -205,12 +207,33 @@ def test_a_failing_call_in_the_stream_thread_is_reraised_by_check(fake: FakeSDK)
         arm.check()
         fake.codes["SendBasicTrajectory"] = 9999
         time.sleep(0.05)
-        with pytest.raises(KinovaDeviceFault, match=r"returned 9999 \(ERROR_NACK_RECEIVED\)"):
+        nack = r"returned 9999 \(ERROR_NACK_RECEIVED\)"
+        with pytest.raises(KinovaDeviceFault, match=nack) as raised:
             arm.check()
-        assert arm.read().faults[0].startswith("stream: Kinova SDK SendBasicTrajectory()")
-        with pytest.raises(KinovaDeviceFault, match="9999"):
-            arm.deactivate()  # the still point is refused too, yet control is released
-        assert fake.calls[-1] == "StopControlAPI"
+        # ERROR, and stopped on the way: FIFO erased, the still point (refused too) tried,
+        # control released.
+        assert fake.calls[-3:] == ["EraseAllTrajectories", "SendBasicTrajectory",
+                                   "StopControlAPI"]  # fmt: skip
+        assert arm.state is State.ERROR and arm.error is raised.value
+        assert str(raised.value).startswith("arm: Kinova SDK SendBasicTrajectory()")
+        assert arm.read().faults == (str(raised.value),)
+        with pytest.raises(LifecycleError, match="arm: write while in error"):
+            arm.write(joint(0, 0, 0, 0, 0, 0, 0.1))
+
+
+def test_a_fault_in_activate_is_an_error_that_recover_clears(fake: FakeSDK) -> None:
+    with Jaco(JacoConfig(library="fake")) as arm:
+        fake.codes["StartControlAPI"] = 1022
+        with pytest.raises(KinovaDeviceFault, match=r"^arm: .*StartControlAPI\(\) returned 1022"):
+            arm.activate()
+        assert arm.state is State.ERROR
+        del fake.codes["StartControlAPI"]
+        fake.calls.clear()
+        arm.recover()  # the API closed and opened again
+        assert fake.calls[:2] == ["CloseAPI", "InitAPI"] and arm.state is State.INACTIVE
+        arm.activate()
+        arm.write(joint(0.1, 0, 0, 0, 0, 0, 0))
+        arm.check()
 
 
 # Configuration ----------------------------------------------------------------------------
@@ -314,18 +337,10 @@ def test_move_home_waits_for_the_arm_and_then_holds_still(fake: FakeSDK) -> None
 
 # Against the emulator ---------------------------------------------------------------------
 
-#: A bent-elbow pose well away from singularities (rad); the tool is in front of the base.
-START = [4.71, 2.84, 0.0, 0.75, 4.62, 4.48, 4.88]
-
-
 @pytest.fixture
 def emulator() -> Iterator[KinovaEmulator]:
-    context = SimContext()
-    emu = KinovaEmulator(KinovaEmulatorConfig(q0=START), context, "jaco")
-    emu.start()
-    context.add("jaco", emu)
-    yield emu
-    emu.stop()
+    with jaco_emulator() as emu:
+        yield emu
 
 
 @pytest.fixture
@@ -446,7 +461,7 @@ def test_angle_velocity_and_finger_round_trips_are_exact(
     assert emulator.world.state().gripper == pytest.approx(state.gripper, abs=1e-6)
 
 
-def test_sdk_error_codes_from_the_emulator_become_driver_errors(
+def test_sdk_error_codes_from_the_emulator_become_driver_errors_and_recover_clears_them(
     jaco: Jaco, emulator: KinovaEmulator
 ) -> None:
     jaco.activate()
@@ -457,13 +472,21 @@ def test_sdk_error_codes_from_the_emulator_become_driver_errors(
                        r"\(ERROR_NACK_RECEIVED\)") as fault:  # fmt: skip
         jaco.check()
     print(f"\njoint fault: {fault.value}")
+    assert jaco.state is State.ERROR
     emulator.clear_fault()
     emulator.unplug()
     with pytest.raises(KinovaDeviceNotFound, match=r"returned 1015 \(ERROR_NO_DEVICE_FOUND\)"):
         jaco.read()
     with pytest.raises(KinovaDeviceNotFound, match="1015"):
-        jaco.deactivate()
+        jaco.recover()  # still unplugged: ERROR again, with the new fault
+    assert jaco.state is State.ERROR and "1015" in str(jaco.error)
     emulator.replug()
+    jaco.recover()
+    assert jaco.state is State.INACTIVE
+    jaco.activate()
+    stream_for(jaco, 0.1, lambda: joint(0, 0, 0, 0, 0, 0, 0.2))
+    assert jaco.read().dq[6] == pytest.approx(0.2, rel=1e-6)
+    jaco.deactivate()  # the SDK is global: the next arm's CloseAPI closes it for this one
     other = Jaco(JacoConfig(sim="jaco", serial="PJ99"), sim=emulator.context)
     with pytest.raises(DeviceNotFoundError, match=r"serial 'PJ99' \(found: PJ0+1\)"):
         other.configure()

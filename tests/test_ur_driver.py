@@ -26,26 +26,21 @@ import pytest
 from assistio import config
 from assistio.errors import DeviceFault
 from assistio.frame import Frame
+from assistio.lifecycle import State
 from assistio.messages import ArmCommand, JointCommand, Twist
 from assistio.runner import EXIT_ERROR, Runner
-from assistio.sim import SimContext
-from assistio_sims.ur import UR5eEmulator, UR5eEmulatorConfig
+from assistio_sims.ur import UR5eEmulator
 from assistio_ur.client import RTDEClient
 from assistio_ur.driver import UR5e, UR5eConfig, URState
 from assistio_ur.faults import EmergencyStop, LocalControl, ProtectiveStop
+from fixtures.emulators import ur_emulator
 from pipelines import UR_PIPELINE
-
-EPHEMERAL = {"rtde_port": 0, "dashboard_port": 0, "script_port": 0}
 
 
 @pytest.fixture
 def emulator() -> Iterator[UR5eEmulator]:
-    context = SimContext()
-    emu = UR5eEmulator(UR5eEmulatorConfig(**EPHEMERAL), context, "ur")
-    emu.start()
-    context.add("ur", emu)
-    yield emu
-    emu.stop()
+    with ur_emulator() as emu:
+        yield emu
 
 
 @pytest.fixture
@@ -170,7 +165,7 @@ _CHILD = """
 import sys, time
 import numpy as np
 from assistio.messages import ArmCommand, JointCommand
-from assistio_ur.driver import UR5e, UR5eConfig, URState
+from assistio_ur.driver import UR5e, UR5eConfig
 rtde, dashboard, script = (int(p) for p in sys.argv[1:4])
 arm = UR5e(UR5eConfig(rtde_port=rtde, dashboard_port=dashboard, script_port=script))
 arm.configure()
@@ -270,6 +265,35 @@ def test_a_protective_stop_while_active_raises_in_check_and_shows_in_faults(arm:
     assert "safety PROTECTIVE_STOP" in arm.read().faults
 
 
+def test_after_a_protective_stop_recover_works_once_it_is_unlocked() -> None:
+    with ur_emulator(unlock_delay=0.0) as emu, UR5e(
+        UR5eConfig(sim="ur"), sim=emu.context
+    ) as ur:
+        ur.activate()
+        for _ in range(20):
+            ur.next_state()
+            ur.write(joint(0, 0, 0, 0, 0, 0.2))
+        emu.protective_stop("test: collision")
+        with pytest.raises(ProtectiveStop):
+            for _ in range(50):
+                ur.next_state()
+                ur.check()
+        assert ur.state is State.ERROR and isinstance(ur.error, ProtectiveStop)
+        with pytest.raises(ProtectiveStop, match="unlock"):
+            ur.recover()  # still stopped: the controller refuses, the arm stays in ERROR
+        assert ur.state is State.ERROR
+        assert emu.controller.unlock_protective_stop()  # the cause inspected and removed
+        ur.recover()
+        assert (ur.state, ur.error) == (State.INACTIVE, None)
+        ur.activate()
+        for _ in range(100):
+            ur.next_state()
+            ur.write(joint(0, 0, 0, 0, 0, 0.2))
+        ur.check()
+        assert ur.read().dq[5] == pytest.approx(0.2)
+        assert ur.robot_state().script_running
+
+
 @pytest.mark.parametrize(
     ("inject", "error", "match"),
     [
@@ -306,6 +330,30 @@ def test_a_connection_lost_while_inactive_is_reestablished(
         ur.check()
 
 
+def test_a_controller_that_stays_away_is_an_error_until_it_is_back_and_recovered() -> None:
+    with ur_emulator() as emu:
+        ur = UR5e(
+            UR5eConfig(sim="ur", reconnect_attempts=2, reconnect_backoff=0.01), sim=emu.context
+        )
+        ur.configure()
+        emu.stop()  # the controller goes away while the arm is inactive
+        deadline = time.monotonic() + 5.0
+        with pytest.raises(DeviceFault, match="2 reconnect attempts failed"):
+            while time.monotonic() < deadline:
+                ur.check()
+                time.sleep(0.01)
+        assert ur.state is State.ERROR
+        emu.start()  # back, on new ports: recover asks the emulator again
+        ur.recover()
+        ur.activate()
+        for _ in range(50):
+            ur.next_state()
+            ur.write(joint(0, 0, 0, 0, 0, 0.1))
+        ur.check()
+        assert ur.read().dq[5] == pytest.approx(0.1)
+        ur.close()
+
+
 def test_a_connection_lost_while_active_is_a_fault_and_never_resumed(arm: UR5e) -> None:
     arm.activate()
     arm.write(joint(0, 0, 0, 0, 0, 0.1))
@@ -315,7 +363,7 @@ def test_a_connection_lost_while_active_is_a_fault_and_never_resumed(arm: UR5e) 
         while time.monotonic() < deadline:
             arm.check()
             time.sleep(0.01)
-    assert arm.reconnects == 0
+    assert arm.reconnects == 0 and arm.state is State.ERROR
 
 
 def test_a_stalled_stream_while_active_is_a_fault(arm: UR5e) -> None:
@@ -358,16 +406,10 @@ def test_a_second_driver_on_the_same_registers_is_refused(arm: UR5e) -> None:
 
 
 def test_a_powered_off_robot_is_powered_on_only_when_asked() -> None:
-    context = SimContext()
-    emu = UR5eEmulator(UR5eEmulatorConfig(**EPHEMERAL, robot_mode="power_off"), context, "ur")
-    emu.start()
-    context.add("ur", emu)
-    try:
-        refused = UR5e(UR5eConfig(sim="ur"), sim=context)
+    with ur_emulator(robot_mode="power_off") as emu:
+        refused = UR5e(UR5eConfig(sim="ur"), sim=emu.context)
         with pytest.raises(DeviceFault, match=r"POWER_OFF.*power_on = true"):
             refused.configure()
         refused.close()
-        with UR5e(UR5eConfig(sim="ur", power_on=True), sim=context) as ur:
+        with UR5e(UR5eConfig(sim="ur", power_on=True), sim=emu.context) as ur:
             assert ur.robot_state().robot_mode == 7 and ur.robot_state().script_running
-    finally:
-        emu.stop()

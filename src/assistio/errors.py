@@ -39,5 +39,9 @@ class SafetyStop(AssistioError):
     """The safety stage stopped the arm and the run cannot continue."""
 
 
+class ContractViolation(AssistioError):
+    """A plugin broke what it declared, e.g. a filter changed a signal it does not write."""
+
+
 class ClockDeadlock(AssistioError):
     """Every thread on a simulated clock waits for something none of them will do."""

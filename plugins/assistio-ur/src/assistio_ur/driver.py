@@ -30,7 +30,7 @@ from assistio.errors import (
     DeviceNotFoundError,
 )
 from assistio.lifecycle import State
-from assistio.messages import ArmCommand, ArmState, JointCommand, Twist, Vector
+from assistio.messages import ArmCommand, ArmState, JointCommand, Twist, Vector, Wrench
 from assistio.plugin import PluginConfig
 from assistio.sim import SimContext
 from assistio_ur.client import Package, RTDEClient, StreamStats
@@ -43,6 +43,8 @@ __all__ = ["UR5e", "UR5eConfig", "URState"]
 
 Port = Annotated[int, Field(ge=0, le=0xFFFF)]
 PORT_KEYS = ("rtde_port", "dashboard_port", "script_port")
+#: Where actual_TCP_force acts: the tool flange (robot.urdf's tool0), in base coordinates.
+TCP_FRAME = "tool0"
 #: The state the driver streams; the control script's registers are appended.
 OUTPUTS = (
     "timestamp",
@@ -150,6 +152,7 @@ class UR5e(Arm):
             dof=6,
             modes=frozenset({CommandMode.TWIST, CommandMode.JOINT_VELOCITY}),
             rate_hz=self.settings.frequency,
+            wrench_frame=TCP_FRAME,
         )
 
     # Lifecycle -----------------------------------------------------------------------------
@@ -160,6 +163,7 @@ class UR5e(Arm):
         self._script = control_script(self._protocol, limits)
         self.ports = self._resolve_ports()
         self._closed.clear()
+        self._error = None  # a fault of an earlier connection: recover() configures again
         try:
             self._dashboard = Dashboard(
                 self.host, self.ports["dashboard_port"], timeout=cfg.timeout
@@ -175,7 +179,7 @@ class UR5e(Arm):
             client = self._client
             if client is None or not client.streaming or self._reconnector is not None:
                 raise DeviceFault(f"{self.name}: UR5e is not connected (reconnecting?)")
-            self.check()
+            self._check()
             self._moving = True
         try:
             super()._on_activate()
@@ -212,9 +216,9 @@ class UR5e(Arm):
     # Arm -----------------------------------------------------------------------------------
     def _read(self) -> ArmState:
         state = self.robot_state()
-        return ArmState(
-            state.t, state.q, state.dq, wrench=state.tcp_force, faults=state.faults
-        )
+        # actual_TCP_force: the force and torque at the TCP, in base-frame coordinates.
+        wrench = Wrench(state.t, state.tcp_force, TCP_FRAME)
+        return ArmState(state.t, state.q, state.dq, wrench=wrench, faults=state.faults)
 
     def robot_state(self) -> URState:
         """The latest package in full, with the TCP pose and the modes."""
@@ -252,7 +256,7 @@ class UR5e(Arm):
             joint=JointCommand(time.monotonic(), values), stop=True, reasons=list(command.reasons)
         )
 
-    def check(self) -> None:
+    def _check(self) -> None:
         """Raise a latched fault (a safety stop or the script ending while active, a controller
         error, a lost connection), or a stream that went silent while active."""
         error = self._error
