@@ -248,9 +248,9 @@ def test_the_demo_records_every_tick_for_ten_seconds_on_the_simulated_clock(
 ) -> None:
     times, first, out = _run_demo(tmp_path, "simulated")
     assert int(np.abs(np.diff(times) - 10_000_000).max()) <= 1  # 10 ms apart, to the ns
-    # From 0 to the 10 s duration; the tick at 10.0 s is in or out depending on the
-    # rounding of deadlines that add 0.01 s a thousand times.
-    assert 9_990_000_000 - 1 <= times[-1] - times[0] <= 10_000_000_000
+    # Ticks at 0, 0.01, ..., 9.99 s: deadlines are n periods from the start, not a sum.
+    assert len(times) == 1000
+    assert abs(times[-1] - times[0] - 9_990_000_000) <= 1
     assert len(first["state"]["q"]) == 6
     world = first["annotations"]["sim.world"]
     assert world["collision_events"] == 0 and world["min_distance"] > 0

@@ -82,6 +82,10 @@ class CycleTimer:
         self.ticks = 0
         self._deadline = 0.0
         self._first = 0.0
+        # Deadlines are phase + n * period, never a running sum, so a 10 s run at 100 Hz
+        # makes 1000 ticks, not 1001 from the rounding of a thousand additions.
+        self._phase = 0.0
+        self._n = 0
         self._tick_start = 0.0
         self._work_start = 0.0
         self.last_work = 0.0
@@ -89,8 +93,8 @@ class CycleTimer:
 
     def start(self) -> float:
         now = self._clock()
-        self._deadline = now
-        self._first = now
+        self._deadline = self._phase = self._first = now
+        self._n = 0
         return now
 
     def begin_tick(self) -> float:
@@ -101,11 +105,12 @@ class CycleTimer:
         late = now - self._deadline
         if late > self.period:
             self.overruns += 1
-            self._deadline = now  # re-phase: skip the ticks we missed
+            self._phase, self._n = now, 0  # re-phase: skip the ticks we missed
         self.last_late = late
         self.jitter.add(late * 1e6)
         self._tick_start = now
-        self._deadline += self.period
+        self._n += 1
+        self._deadline = self._phase + self._n * self.period
         self.ticks += 1
         return now
 
