@@ -139,6 +139,25 @@ BAD = [
         cli=False,
     ),
     Bad(
+        "filter-writes-the-arm-state",
+        INTERFACE + TWIST + '[[filters]]\nplugin = "chain_filters:StateRewriter"\n' + ARM,
+        ("[filters[1]] (chain_filters:StateRewriter):", "writes state: what the devices measured"),
+    ),
+    Bad(
+        "two-writers-of-one-command",
+        INTERFACE + TWIST + '[[filters]]\nplugin = "chain_filters:SecondTwist"\n' + ARM,
+        ("[filters[1]] (chain_filters:SecondTwist):", "writes twist, which axes-to-twist"),
+        cli=False,
+    ),
+    Bad(
+        "command-age-above-the-arms-hold",
+        "[pipeline]\nmax_command_age = 0.5\n" + INTERFACE + TWIST + ARM,
+        (
+            "[pipeline] max_command_age: 0.5 s is longer than generic-6dof may hold a command",
+            "max_command_hold",
+        ),
+    ),
+    Bad(
         "arm-accepts-nothing-produced",
         INTERFACE + '[[filters]]\nplugin = "chain_filters:StateToImpedance"\n' + ARM,
         (

@@ -51,11 +51,12 @@ def test_filters_see_read_only_views_and_no_simulator(tmp_path: Path) -> None:
     assert len(states) >= 3 and states[-1] is not states[0]
 
 
-@pytest.mark.parametrize("name", ["StateRewriter"])
+@pytest.mark.parametrize(("name", "signal"), [("StateRewriter", "state"),
+                                              ("SampleRewriter", "sample")])  # fmt: skip
 def test_check_refuses_a_filter_that_writes_what_the_devices_measured(
-    tmp_path: Path, name: str
+    tmp_path: Path, name: str, signal: str
 ) -> None:
-    with pytest.raises(ConfigurationError, match="writes state: what the devices measured"):
+    with pytest.raises(ConfigurationError, match=f"writes {signal}: what the devices measured"):
         check_chain(pipeline(tmp_path, _filter(name)))
 
 
