@@ -9,9 +9,12 @@ from __future__ import annotations
 
 from abc import abstractmethod
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
+from assistio.errors import ConfigurationError
 from assistio.plugin import Plugin, PluginConfig
+
+S = TypeVar("S")
 
 
 class SimContext:
@@ -38,8 +41,21 @@ class SimContext:
             known = ", ".join(self._running) or "none"
             raise LookupError(f"no simulator {name!r} is running (running: {known})") from None
 
-    def find(self, kind: type[Any]) -> list[Simulator]:
-        return [s for s in self._running.values() if isinstance(s, kind)]
+    def require(self, name: str, kind: type[S], *, wanted_by: str, what: str = "") -> S:
+        """The running simulator `name`, checked to be a `kind` (a class or a runtime
+        protocol), for `wanted_by` (e.g. "[sim.user] world"), which a configuration error
+        names in one line otherwise. `what` says what `kind` is ("a world")."""
+        sim = self._running.get(name)
+        if sim is None:
+            known = ", ".join(self._running) or "none"
+            raise ConfigurationError(
+                f"{wanted_by}: no [sim.{name}] is running before it (running: {known})"
+            )
+        if not isinstance(sim, kind):
+            raise ConfigurationError(
+                f"{wanted_by}: [sim.{name}] is not {what or 'a ' + kind.__name__}"
+            )
+        return sim
 
     def resolve(self, path: str | Path) -> Path:
         """A path from the pipeline file, relative to the file's folder."""

@@ -218,9 +218,8 @@ class AdlTaskSim(Simulator):
 
     def start(self) -> None:
         cfg = self.settings
-        world_sim = self.context.get(cfg.world)
-        if not isinstance(world_sim, WorldSim):
-            raise ConfigurationError(f"[sim.{self.name}]: [sim.{cfg.world}] is not a world")
+        where = f"[sim.{self.name}] world"
+        world_sim = self.context.require(cfg.world, WorldSim, wanted_by=where, what="a world")
         world = world_sim.world
         self._task = AdlTask(
             world.scene,

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from assistio import config
-from assistio.config import PipelineConfig, StageConfig
+from assistio.config import PipelineConfig
 from assistio.errors import ConfigurationError
 from assistio.runner import EXIT_OK, RunResult
 from assistio.sim import SimContext
@@ -23,7 +23,7 @@ from assistio.status import StatusLine
 from assistio_sims.adl import AdlResult, AdlTaskConfig, AdlTaskSim
 from assistio_sims.operators.adl_policy import SubtaskRecord
 from assistio_sims.operators.adl_user import SipPuffAdlUser
-from assistio_sims.trial import run_trial
+from assistio_sims.trial import run_trial, sim_stage
 
 #: The shipped pipeline (in a source checkout or an editable install).
 PIPELINE = Path(__file__).resolve().parents[2] / "studies" / "adl-std-map.toml"
@@ -49,16 +49,6 @@ class AdlReport:
         if self.finished and not self.run.shutdown_errors:
             return EXIT_OK  # the stop was ours, asked for once the trial was over
         return self.run.exit_code
-
-
-def _stage(cfg: PipelineConfig, cls: type, plugin: str) -> StageConfig:
-    stages = [s for s in cfg.sims if issubclass(s.cls, cls)]
-    if len(stages) != 1:
-        raise ConfigurationError(
-            f'{cfg.path}: needs exactly one [sim] table with plugin = "{plugin}", '
-            f"found {len(stages)}"
-        )
-    return stages[0]
 
 
 def load(
@@ -88,8 +78,8 @@ def overridden(
 
     The user and task tables are found by plugin class, so a pipeline may name them freely.
     """
-    user = _stage(cfg, SipPuffAdlUser, "sip-puff-adl-user")
-    task = _stage(cfg, AdlTaskSim, "adl-task")
+    user = sim_stage(cfg, SipPuffAdlUser, "sip-puff-adl-user")
+    task = sim_stage(cfg, AdlTaskSim, "adl-task")
     out = copy.deepcopy(dict(raw))
     changes = {
         user.table: {"severity": severity, "seed": seed},
@@ -109,15 +99,14 @@ def run(
     status: StatusLine | None = None,
 ) -> AdlReport:
     """Run until the task is judged, the person gives up, or the run fails."""
-    user_stage = _stage(cfg, SipPuffAdlUser, "sip-puff-adl-user")
-    task_stage = _stage(cfg, AdlTaskSim, "adl-task")
+    user_stage = sim_stage(cfg, SipPuffAdlUser, "sip-puff-adl-user")
+    task_stage = sim_stage(cfg, AdlTaskSim, "adl-task")
     task_options: AdlTaskConfig = task_stage.options  # type: ignore[assignment]
 
     def done(context: SimContext) -> bool:
-        task, user = context.get(task_stage.name), context.get(user_stage.name)
-        over = isinstance(task, AdlTaskSim) and task.finished
-        gave_up = isinstance(user, SipPuffAdlUser) and user.finished
-        return over or gave_up
+        task = context.require(task_stage.name, AdlTaskSim, wanted_by="the ADL trial")
+        user = context.require(user_stage.name, SipPuffAdlUser, wanted_by="the ADL trial")
+        return task.finished or user.finished
 
     trial = run_trial(
         cfg, done, duration=task_options.time_limit + _SLACK_S, record=record, status=status

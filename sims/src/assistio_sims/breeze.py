@@ -18,7 +18,6 @@ from typing import Annotated, Any, Protocol, runtime_checkable
 from pydantic import Field
 
 from assistio import clock, devices, hid
-from assistio.errors import ConfigurationError
 from assistio.plugin import PluginConfig
 from assistio.sim import SimContext, Simulator
 
@@ -195,17 +194,10 @@ class BreezeEmulator(Simulator):
         name = self.settings.source
         if name is None:
             return None
-        try:
-            source = self.context.get(name)
-        except LookupError as exc:
-            raise ConfigurationError(
-                f"[sim.{self.name}] source: {exc}; list [sim.{name}] before [sim.{self.name}]"
-            ) from None
-        if not isinstance(source, PressureSource):
-            raise ConfigurationError(
-                f"[sim.{self.name}] source: [sim.{name}] has no next_pressure_pa(t) method"
-            )
-        return source
+        return self.context.require(  # type: ignore[type-abstract]
+            name, PressureSource, wanted_by=f"[sim.{self.name}] source",
+            what="a pressure source (no next_pressure_pa(t) method)",
+        )  # fmt: skip
 
     def _halt(self) -> None:
         self._stop.set()

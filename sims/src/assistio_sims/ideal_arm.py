@@ -64,15 +64,8 @@ class IdealArm(Arm):
             raise DeviceNotFoundError(
                 f"{self.name}: ideal-arm needs a simulated world: add a [sim.{config.world}] table"
             )
-        try:
-            sim = self.sim.get(config.world)
-        except LookupError as exc:
-            raise DeviceNotFoundError(
-                f"{self.name}: {exc}; add a [sim.{config.world}] table"
-            ) from None
-        if not isinstance(sim, WorldSim):
-            raise ConfigurationError(f"{self.name}: [sim.{config.world}] is not a world")
-        world = sim.world
+        world = self.sim.require(config.world, WorldSim, wanted_by=f"{self.name} world",
+                                 what="a world").world  # fmt: skip
         expected = self.description.urdf
         if world.model.urdf != expected:
             raise ConfigurationError(

@@ -20,7 +20,7 @@ from assistio.runner import EXIT_OK, RunResult
 from assistio.sim import SimContext
 from assistio.status import StatusLine
 from assistio_sims.operators.sip_puff_user import GoalResult, SipPuffUser, SipPuffUserConfig
-from assistio_sims.trial import run_trial
+from assistio_sims.trial import run_trial, sim_stage
 
 #: The shipped pipeline (in a source checkout or an editable install).
 PIPELINE = Path(__file__).resolve().parents[2] / "studies" / "sip_puff_reach.toml"
@@ -73,13 +73,7 @@ def load(
 
 def user_stage(cfg: PipelineConfig) -> StageConfig:
     """The pipeline's one `sip-puff-user` simulator."""
-    users = [s for s in cfg.sims if issubclass(s.cls, SipPuffUser)]
-    if len(users) != 1:
-        raise ConfigurationError(
-            f'{cfg.path}: needs exactly one [sim] table with plugin = "sip-puff-user", '
-            f"found {len(users)}"
-        )
-    return users[0]
+    return sim_stage(cfg, SipPuffUser, "sip-puff-user")
 
 
 def run(
@@ -94,8 +88,7 @@ def run(
     bound = options.timeout_s * len(options.goals) + _SLACK_S
 
     def done(context: SimContext) -> bool:
-        user = context.get(stage.name)
-        return isinstance(user, SipPuffUser) and user.finished
+        return context.require(stage.name, SipPuffUser, wanted_by="the reach trial").finished
 
     trial = run_trial(cfg, done, duration=bound, record=record, status=status)
     results: list[GoalResult] = []

@@ -11,7 +11,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from assistio.config import PipelineConfig
+from assistio.config import PipelineConfig, StageConfig
+from assistio.errors import ConfigurationError
 from assistio.frame import Frame
 from assistio.messages import ArmCommand
 from assistio.runner import EXIT_OK, Runner, RunResult
@@ -34,6 +35,18 @@ class Trial:
         if self.finished and not self.run.shutdown_errors:
             return EXIT_OK
         return self.run.exit_code
+
+
+def sim_stage(cfg: PipelineConfig, kind: type, plugin: str) -> StageConfig:
+    """The pipeline's one `[sim]` table whose simulator is a `kind` (plugin name `plugin`),
+    found by class so a pipeline may name its tables freely."""
+    stages = [s for s in cfg.sims if isinstance(s.cls, type) and issubclass(s.cls, kind)]
+    if len(stages) != 1:
+        raise ConfigurationError(
+            f'{cfg.path}: needs exactly one [sim] table with plugin = "{plugin}", '
+            f"found {len(stages)}"
+        )
+    return stages[0]
 
 
 def run_trial(

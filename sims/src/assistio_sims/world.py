@@ -409,14 +409,7 @@ def shared_world(
 
     Emulators attach to it so a pipeline's arm, its emulator and its users share one world.
     """
-    try:
-        sim = context.get(world)
-    except LookupError as exc:
-        raise ConfigurationError(
-            f"[sim.{table}] world: {exc}; list [sim.{world}] before [sim.{table}]"
-        ) from None
-    if not isinstance(sim, WorldSim):
-        raise ConfigurationError(f"[sim.{table}] world: [sim.{world}] is not a world")
+    sim = context.require(world, WorldSim, wanted_by=f"[sim.{table}] world", what="a world")
     if sim.world.model.urdf != description.urdf:
         raise ConfigurationError(
             f"[sim.{table}] world: [sim.{world}] moves {sim.world.model.urdf}, "

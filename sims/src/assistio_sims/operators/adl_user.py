@@ -10,12 +10,11 @@ one 1/120 s step from what they see, so tests can close the loop in simulated ti
 from __future__ import annotations
 
 import threading
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any
 
 from pydantic import Field
 
 from assistio import devices
-from assistio.errors import ConfigurationError
 from assistio.filters.modal_control import DISPLAY_KEY
 from assistio.filters.threshold_map import Thresholds
 from assistio.kinematics import KinematicModel
@@ -38,7 +37,6 @@ from assistio_sims.operators.sip_puff_user import release_time_s
 from assistio_sims.world import World, WorldSim, WorldState
 
 NonNegative = Annotated[float, Field(ge=0)]
-_S = TypeVar("_S", bound=Simulator)
 
 
 class AdlPerson:
@@ -148,8 +146,13 @@ class SipPuffAdlUser(Simulator):
     # Simulator ---------------------------------------------------------------------------
     def start(self) -> None:
         cfg = self.settings
-        world = self._sim(cfg.world, WorldSim, "a world")
-        self._task = self._sim(cfg.task, AdlTaskSim, "an adl-task") if cfg.task else None
+        world = self.context.require(cfg.world, WorldSim, wanted_by=f"[sim.{self.name}] world",
+                                     what="a world")  # fmt: skip
+        self._task = None
+        if cfg.task:
+            where = f"[sim.{self.name}] task"
+            self._task = self.context.require(cfg.task, AdlTaskSim, wanted_by=where,
+                                              what="an adl-task")  # fmt: skip
         self._world = world.world
         # The world's model belongs to its thread; the person gets their own.
         model = KinematicModel.from_device(world.settings.arm)
@@ -171,17 +174,6 @@ class SipPuffAdlUser(Simulator):
                 ),
                 device=cfg.device,
             )
-
-    def _sim(self, name: str, kind: type[_S], what: str) -> _S:
-        try:
-            sim = self.context.get(name)
-        except LookupError as exc:
-            raise ConfigurationError(
-                f"[sim.{self.name}]: {exc}; list [sim.{name}] before [sim.{self.name}]"
-            ) from None
-        if not isinstance(sim, kind):
-            raise ConfigurationError(f"[sim.{self.name}]: [sim.{name}] is not {what}")
-        return sim
 
     def stop(self) -> None:
         """Nothing runs on its own: the emulator's thread drives the person."""

@@ -16,7 +16,6 @@ import numpy as np
 from pydantic import Field
 
 from assistio import devices
-from assistio.errors import ConfigurationError
 from assistio.filters.modal_control import DISPLAY_KEY
 from assistio.filters.threshold_map import Thresholds
 from assistio.kinematics import KinematicModel
@@ -115,14 +114,8 @@ class SipPuffUser(Simulator):
 
     # Simulator ---------------------------------------------------------------------------
     def start(self) -> None:
-        try:
-            sim = self.context.get(self.settings.world)
-        except LookupError as exc:
-            raise ConfigurationError(
-                f"[sim.{self.name}] world: {exc}; list [sim.{self.settings.world}] first"
-            ) from None
-        if not isinstance(sim, WorldSim):
-            raise ConfigurationError(f"[sim.{self.name}] world: [sim.{sim.name}] is not a world")
+        where = f"[sim.{self.name}] world"
+        sim = self.context.require(self.settings.world, WorldSim, wanted_by=where, what="a world")
         self._world = sim.world
         # The world's model belongs to its thread; the person gets their own.
         self._model = KinematicModel.from_device(sim.settings.arm)
