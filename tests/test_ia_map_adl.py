@@ -7,7 +7,6 @@ a couple of seconds, which ends each trial in a timeout and still gives the tabl
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import math
@@ -214,8 +213,7 @@ def test_every_condition_runs_a_short_trial_to_a_timeout(
     cfg = config.parse(text, tmp_path / "ia-map-adl-quick.toml")
     plan = study.create(cfg)
     assert plan is not None
-    args = argparse.Namespace(quiet=True, duration=None, record=None)
-    assert plan.run(cfg, args=args) == 0
+    assert plan.run(cfg, study.RunOptions(quiet=True)) == 0
     printed = capsys.readouterr().out
     table = (out / "table.txt").read_text()
     assert table in printed

@@ -90,7 +90,9 @@ def test_check_prints_the_studys_own_check(
 def test_run_hands_the_pipeline_to_the_study(tmp_path: Path) -> None:
     cfg = pipeline(tmp_path, extra=STUDY)
     CountingStudy.calls.clear()
-    assert cli.main(["run", "--quiet", "--duration", "2", str(cfg.path)]) == 7
-    [(handed, args)] = CountingStudy.calls
+    record = tmp_path / "logs"
+    assert cli.main(["run", "--quiet", "--duration", "2", "--record", str(record),
+                     str(cfg.path)]) == 7  # fmt: skip
+    [(handed, options)] = CountingStudy.calls
     assert handed.path == cfg.path and handed.study is not None
-    assert args.duration == 2.0 and args.quiet
+    assert options == study.RunOptions(duration=2.0, record=record, quiet=True)

@@ -93,7 +93,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     check_chain(pipeline)
     plan = study.create(pipeline)
     if plan is not None:  # the study runs its conditions, each an ordinary run
-        return plan.run(pipeline, args=args)
+        return _run_study(plan, pipeline, args)
     status = StatusLine(enabled=None if pipeline.pipeline.status and not args.quiet else False)
     runner = Runner(pipeline, duration=args.duration, record=args.record, status=status)
     result = runner.run()
@@ -112,6 +112,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     if result.exit_code:
         print(f"assistio: stopped: {result.reason}", file=sys.stderr)
     return result.exit_code
+
+
+def _run_study(plan: study.Study, pipeline: config.PipelineConfig, args: argparse.Namespace) -> int:
+    options = study.RunOptions(duration=args.duration, quiet=args.quiet,
+                               record=Path(args.record) if args.record else None)  # fmt: skip
+    try:
+        with study.stop_on_signals():
+            return plan.run(pipeline, options)
+    except study.Stopped as stop:
+        print(f"assistio: stopped: {stop.reason}", file=sys.stderr)
+        return stop.exit_code
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:

@@ -5,17 +5,77 @@ condition as an ordinary `Runner` run of a variant of the pipeline (built with
 `config.variant`) and reports the study's metrics; the core knows nothing of the
 conditions, so a study can live in any distribution (entry-point group
 `assistio.studies`).
+
+A study stopped by SIGINT or SIGTERM raises `Stopped` once everything it started has
+ended; `assistio run` turns that into the one-line "stopped" message and 130 / 143.
 """
 
 from __future__ import annotations
 
-import argparse
+import signal
 from abc import abstractmethod
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
 
 from assistio.config import PipelineConfig
 from assistio.errors import ConfigurationError
 from assistio.plugin import Plugin, PluginConfig
+from assistio.runner import EXIT_SIGINT, EXIT_SIGTERM
+
+#: The signals that stop a study, as they stop a plain run.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@dataclass(frozen=True, slots=True)
+class RunOptions:
+    """What `assistio run` passes on to a study from its command line."""
+
+    #: Each trial's time limit (s), instead of the study's own; None: the study's.
+    duration: float | None = None
+    #: A folder for one MCAP log per trial; None: no logs.
+    record: Path | None = None
+    #: No live status or progress line.
+    quiet: bool = False
+
+
+class Stopped(Exception):
+    """The study was stopped by a signal; raised once every process it started is gone."""
+
+    def __init__(self, signum: int, detail: str = "") -> None:
+        self.signum = signum
+        self.detail = detail
+        super().__init__(self.reason)
+
+    @property
+    def reason(self) -> str:
+        text = f"interrupted by {signal.Signals(self.signum).name}"
+        return f"{text} ({self.detail})" if self.detail else text
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_SIGTERM if self.signum == signal.SIGTERM else EXIT_SIGINT
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[None]:
+    """SIGINT and SIGTERM raise `Stopped` in the main thread while the block runs.
+
+    Code that starts processes installs its own handlers inside the block (and raises
+    `Stopped` itself once they are gone); this covers the study's own computing.
+    """
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        raise Stopped(signum)
+
+    previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 class Study(Plugin):
@@ -33,8 +93,11 @@ class Study(Plugin):
         return ()
 
     @abstractmethod
-    def run(self, pipeline: PipelineConfig, *, args: argparse.Namespace) -> int:
-        """Run every condition and report; the exit code of `assistio run`."""
+    def run(self, pipeline: PipelineConfig, options: RunOptions) -> int:
+        """Run every condition and report; the exit code of `assistio run`.
+
+        On SIGINT / SIGTERM: report what finished, then raise `Stopped`.
+        """
 
 
 def create(pipeline: PipelineConfig) -> Study | None:

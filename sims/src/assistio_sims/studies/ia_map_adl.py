@@ -20,19 +20,13 @@ unintended mode switches) is printed and saved with the per-trial CSV and the pl
 
 from __future__ import annotations
 
-import argparse
-import copy
-import csv
 import dataclasses
 import hashlib
 import json
-import multiprocessing
-import os
 import statistics
 import sys
 import time
-from collections.abc import Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -41,18 +35,19 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import Field, ValidationError, field_validator
 
-from assistio import config, registry
+from assistio import config
 from assistio.config import PipelineConfig
-from assistio.errors import ConfigurationError
-from assistio.pipeline import check_chain
 from assistio.plugin import PluginConfig
 from assistio.status import StatusLine
-from assistio.study import Study
+from assistio.study import RunOptions
 from assistio.usermodel import modelfile
 from assistio.usermodel.dataset import Collection
 from assistio.usermodel.hyperparameters import TRAINING_REVISION, TrainingConfig
 from assistio_sims import adl_run
 from assistio_sims.operators.sip_puff import Severity
+from assistio_sims.studies import pool, results, variants
+from assistio_sims.studies.trials import Outcome, TrialStudy, require_module
+from assistio_sims.trial import sim_stage
 from assistio_sims.world import WorldSim
 
 IA_FILTER = "interface-aware-map"
@@ -149,14 +144,6 @@ class Trial:
 # --- the pipeline variants -------------------------------------------------------------
 
 
-def _insert_after(filters: list[Any], after: str, table: dict[str, Any], path: Path) -> None:
-    names = [registry.normalise(str(f.get("plugin", ""))) for f in filters]
-    if after not in names:
-        raise ConfigurationError(f"{path}: [[filters]]: needs a {after!r} filter to put "
-                                 f"{table['plugin']!r} after")  # fmt: skip
-    filters.insert(names.index(after) + 1, table)
-
-
 def variant_tables(
     pipeline: PipelineConfig,
     condition: Condition,
@@ -165,31 +152,21 @@ def variant_tables(
     safety: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The study's tables with the condition's filters inserted (the base is Std-Map)."""
-    raw = copy.deepcopy(dict(pipeline.raw))
-    raw.pop("study", None)
-    filters: list[Any] = raw.setdefault("filters", [])
-    present = {registry.normalise(str(f.get("plugin", ""))) for f in filters}
-    for name in (IA_FILTER, SAFETY_FILTER):
-        if name in present:
-            raise ConfigurationError(f"{pipeline.path}: [[filters]]: the study pipeline is the "
-                                     f"Std-Map condition; remove {name!r}")  # fmt: skip
+    inserts = []
     if condition.interface_aware:
         # A placeholder keeps `check` possible before any model is trained.
         target = str(model.resolve()) if model is not None else "user-model.safetensors"
-        _insert_after(filters, _AFTER[IA_FILTER], {"plugin": IA_FILTER, "model": target},
-                      pipeline.path)  # fmt: skip
+        inserts.append(variants.Insert(_AFTER[IA_FILTER], {"plugin": IA_FILTER, "model": target}))
     if condition.safety:
         table = {**(safety or {}), "plugin": SAFETY_FILTER, "scene": scene}
-        _insert_after(filters, _AFTER[SAFETY_FILTER], table, pipeline.path)
-    return raw
+        inserts.append(variants.Insert(_AFTER[SAFETY_FILTER], table))
+    return variants.tables(pipeline, inserts, absent=(IA_FILTER, SAFETY_FILTER),
+                           control="Std-Map")  # fmt: skip
 
 
 def world_scene(pipeline: PipelineConfig) -> str:
     """The scene the world simulates: the objects the Safety condition repels from."""
-    worlds = [s for s in pipeline.sims if issubclass(s.cls, WorldSim)]
-    if len(worlds) != 1:
-        raise ConfigurationError(f"{pipeline.path}: the study needs exactly one world simulator")
-    return str(worlds[0].options.scene)  # type: ignore[attr-defined]
+    return str(sim_stage(pipeline, WorldSim, "world").options.scene)  # type: ignore[attr-defined]
 
 
 def build_variant(
@@ -205,9 +182,7 @@ def build_variant(
     """One trial's pipeline, validated and chain-checked like `assistio check` does."""
     raw = variant_tables(pipeline, condition, model, world_scene(pipeline), safety)
     raw = adl_run.overridden(pipeline, raw, severity=severity, seed=seed, time_limit=time_limit)
-    cfg = config.variant(pipeline, raw)
-    check_chain(cfg)
-    return cfg
+    return variants.build(pipeline, raw)
 
 
 # --- the users' models -----------------------------------------------------------------
@@ -259,29 +234,15 @@ def train_user(session: Collection, seed: int, options: IaMapAdlConfig, path: Pa
     return modelfile.save(path, result.model)
 
 
+def train_missing(user: tuple[str, int, Path, IaMapAdlConfig]) -> float:
+    """Train one user's model from their session (rebuilt here: workers get plain values)."""
+    severity, seed, path, options = user
+    started = time.perf_counter()
+    train_user(collection_session(severity, seed, options), seed, options, path)
+    return time.perf_counter() - started
+
+
 # --- results ---------------------------------------------------------------------------
-
-
-def trial_of(condition: Condition, report: adl_run.AdlReport) -> Trial:
-    """The metrics of one run; a run without a verdict counts as an 'error' outcome."""
-    r = report.result
-    return Trial(
-        condition=condition,
-        severity=report.severity,
-        seed=report.seed,
-        outcome=r.outcome.value if r is not None and report.exit_code == 0 else "error",
-        time_s=r.elapsed if r is not None else float("nan"),
-        collisions=r.total_collisions if r is not None else 0,
-        mode_switches=report.intended_switches + report.unintended_switches,
-        unintended_switches=report.unintended_switches,
-    )
-
-
-def _mean_sd(values: Sequence[float]) -> tuple[float, float]:
-    if not values:
-        return float("nan"), float("nan")
-    sd = statistics.stdev(values) if len(values) > 1 else 0.0
-    return statistics.fmean(values), sd
 
 
 @dataclass(frozen=True, slots=True)
@@ -299,22 +260,16 @@ class Summary:
 
 def summarise(trials: Sequence[Trial]) -> list[Summary]:
     """Per condition, in the order the conditions first appear."""
-    rows = []
-    for condition in dict.fromkeys(t.condition for t in trials):
-        group = [t for t in trials if t.condition is condition]
-        rows.append(Summary(
+    return [
+        Summary(
             condition, len(group), sum(t.success for t in group) / len(group),
-            _mean_sd([t.time_s for t in group if t.success]),
-            _mean_sd([t.collisions for t in group]),
-            _mean_sd([t.mode_switches for t in group]),
-            _mean_sd([t.unintended_switches for t in group]),
-        ))  # fmt: skip
-    return rows
-
-
-def _pm(value: tuple[float, float], digits: int = 1) -> str:
-    mean, sd = value
-    return "-" if mean != mean else f"{mean:.{digits}f} ± {sd:.{digits}f}"
+            results.mean_sd([t.time_s for t in group if t.success]),
+            results.mean_sd([t.collisions for t in group]),
+            results.mean_sd([t.mode_switches for t in group]),
+            results.mean_sd([t.unintended_switches for t in group]),
+        )
+        for condition, group in results.groups(trials, lambda t: t.condition).items()
+    ]  # fmt: skip
 
 
 _COLUMNS = ("condition", "trials", "success", "time (s)", "collisions", "mode switches",
@@ -323,28 +278,18 @@ _COLUMNS = ("condition", "trials", "success", "time (s)", "collisions", "mode sw
 
 def format_table(trials: Sequence[Trial]) -> str:
     """The per-condition table (mean ± sd over users) as the study prints it."""
-    body = [(s.condition.label, str(s.trials), f"{100 * s.success_rate:.0f} %", _pm(s.time),
-             _pm(s.collisions), _pm(s.mode_switches), _pm(s.unintended_switches))
+    pm = results.pm
+    rows = [(s.condition.label, str(s.trials), f"{100 * s.success_rate:.0f} %", pm(s.time),
+             pm(s.collisions), pm(s.mode_switches), pm(s.unintended_switches))
             for s in summarise(trials)]  # fmt: skip
-    widths = [max(len(r[i]) for r in [_COLUMNS, *body]) for i in range(len(_COLUMNS))]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip()
-             for row in [_COLUMNS, *body]]  # fmt: skip
-    lines.insert(1, "-" * len(lines[0]))
     users = len({t.user for t in trials})
-    lines.append(f"({users} simulated user{'s' if users != 1 else ''}; mean ± sd over trials; "
-                 "time over successful trials only)")  # fmt: skip
-    return "\n".join(lines)
+    return results.table(_COLUMNS, rows, f"({users} simulated user{'s' if users != 1 else ''}; "
+                         "mean ± sd over trials; time over successful trials only)")  # fmt: skip
 
 
 def write_csv(trials: Sequence[Trial], path: Path) -> Path:
     """One row per trial, for any later analysis."""
-    fields = [f.name for f in dataclasses.fields(Trial)]
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields)
-        writer.writeheader()
-        for t in trials:
-            writer.writerow({**dataclasses.asdict(t), "condition": t.condition.value})
-    return path
+    return results.write_records(trials, [f.name for f in dataclasses.fields(Trial)], path)
 
 
 def write_summary_csv(trials: Sequence[Trial], path: Path) -> Path:
@@ -352,23 +297,15 @@ def write_summary_csv(trials: Sequence[Trial], path: Path) -> Path:
     header = ["condition", "trials", "success_rate", "time_mean", "time_sd", "collisions_mean",
               "collisions_sd", "mode_switches_mean", "mode_switches_sd",
               "unintended_switches_mean", "unintended_switches_sd"]  # fmt: skip
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(header)
-        for s in summarise(trials):
-            writer.writerow([s.condition.value, s.trials, s.success_rate, *s.time, *s.collisions,
-                             *s.mode_switches, *s.unintended_switches])  # fmt: skip
-    return path
+    rows = ([s.condition.value, s.trials, s.success_rate, *s.time, *s.collisions,
+             *s.mode_switches, *s.unintended_switches] for s in summarise(trials))  # fmt: skip
+    return results.write_rows(header, rows, path)
 
 
 def plot(trials: Sequence[Trial], out_dir: Path) -> list[Path]:
     """Fig. 8 (collisions per condition, one marker per user), Fig. 9 (time per trial,
     o = success, x = failure) and the mode switches per condition, as PNG files."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = results.pyplot()
     conditions = list(dict.fromkeys(t.condition for t in trials))
     users = list(dict.fromkeys(t.user for t in trials))
     colours = {u: plt.get_cmap("tab10")(i % 10) for i, u in enumerate(users)}
@@ -384,7 +321,7 @@ def plot(trials: Sequence[Trial], out_dir: Path) -> list[Path]:
             ax.plot(i, t.collisions, "o", color=colours[t.user], ms=5)
     ax.set(xticks=list(x), xticklabels=labels, ylabel="collisions per trial",
            title="Collisions per condition (Fig. 8)")  # fmt: skip
-    paths.append(_save(fig, out_dir / "fig8-collisions.png"))
+    paths.append(results.save_figure(fig, out_dir / "fig8-collisions.png"))
 
     fig, ax = plt.subplots(figsize=(7, 4))
     width = 0.8 / max(1, len(users))
@@ -397,7 +334,7 @@ def plot(trials: Sequence[Trial], out_dir: Path) -> list[Path]:
     ax.legend(fontsize="small", ncols=max(1, len(users) // 5))
     ax.set(xticks=list(x), xticklabels=labels, ylabel="trial time (s)",
            title="Time and success per trial (Fig. 9: o success, x failure)")  # fmt: skip
-    paths.append(_save(fig, out_dir / "fig9-time-success.png"))
+    paths.append(results.save_figure(fig, out_dir / "fig9-time-success.png"))
 
     fig, ax = plt.subplots(figsize=(6, 4))
     summaries = summarise(trials)
@@ -410,126 +347,18 @@ def plot(trials: Sequence[Trial], out_dir: Path) -> list[Path]:
     ax.set(xticks=list(x), xticklabels=labels, ylabel="mode switches per trial",
            title="Mode switches per condition")  # fmt: skip
     ax.legend()
-    paths.append(_save(fig, out_dir / "mode-switches.png"))
+    paths.append(results.save_figure(fig, out_dir / "mode-switches.png"))
     return paths
 
 
-def _save(fig: Any, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
 def save(trials: Sequence[Trial], out_dir: Path) -> list[Path]:
-    """The table as printed, both CSVs and the plots, in `out_dir`."""
+    """The table as printed, both CSVs and the plots (where matplotlib is installed)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     table = out_dir / "table.txt"
     table.write_text(format_table(trials) + "\n", encoding="utf-8")
+    plots = plot(trials, out_dir) if results.plots_missing() is None else []
     return [table, write_csv(trials, out_dir / "trials.csv"),
-            write_summary_csv(trials, out_dir / "summary.csv"), *plot(trials, out_dir)]  # fmt: skip
-
-
-# --- the study -------------------------------------------------------------------------
-
-
-class IaMapAdl(Study):
-    """Every user under every condition; models are trained per user before their trials."""
-
-    Config = IaMapAdlConfig
-
-    @property
-    def options(self) -> IaMapAdlConfig:
-        return self.config  # type: ignore[return-value]
-
-    def users(self) -> list[tuple[str, int]]:
-        return [(str(s), seed) for s in self.options.severities for seed in self.options.seeds]
-
-    def out_dir(self, pipeline: PipelineConfig) -> Path:
-        out = Path(self.options.out_dir)
-        return out if out.is_absolute() else Path(os.path.normpath(pipeline.base_dir / out))
-
-    def check(self, pipeline: PipelineConfig) -> Sequence[str]:
-        """Every condition's pipeline validates and chains (IA with a placeholder model)."""
-        lines = []
-        severity, seed = self.users()[0] if self.users() else ("mild", 0)
-        for condition in self.options.conditions:
-            cfg = build_variant(pipeline, condition, severity=severity, seed=seed,
-                                time_limit=self.options.time_limit,
-                                safety=self.options.safety)  # fmt: skip
-            lines.append(f"{condition.label}: " + " -> ".join(f.plugin for f in cfg.filters))
-        lines.append(f"{len(self.users())} users x {len(self.options.conditions)} conditions; "
-                     f"results in {self.out_dir(pipeline)}")  # fmt: skip
-        return lines
-
-    def run(self, pipeline: PipelineConfig, *, args: argparse.Namespace) -> int:
-        """Train, run every trial, print and save the table; 1 if any run failed."""
-        options, out_dir = self.options, self.out_dir(pipeline)
-        quiet = bool(getattr(args, "quiet", False))
-        record = getattr(args, "record", None)
-        self.check(pipeline)  # fail on a bad variant before any training
-        users = self.users()
-        print(f"ia-map-adl: {len(users)} users x {len(options.conditions)} conditions "
-              f"({', '.join(c.label for c in options.conditions)})", flush=True)  # fmt: skip
-        models = self._models(out_dir) if any(c.interface_aware for c in options.conditions) else {}
-        jobs = [
-            TrialJob(
-                pipeline=str(pipeline.path), tables=dict(pipeline.raw), condition=condition,
-                severity=severity, seed=seed,
-                time_limit=getattr(args, "duration", None) or options.time_limit,
-                model=str(models[severity, seed]) if condition.interface_aware else None,
-                safety=dict(options.safety),
-                record=str(Path(record) / f"{condition.value}-{severity}-{seed}.mcap")
-                if record is not None else None,
-            )
-            for severity, seed in users
-            for condition in options.conditions
-        ]  # fmt: skip
-        outcomes = run_trials(jobs, options.jobs, quiet=quiet)
-        trials = [outcome.trial for outcome in outcomes]
-        print(format_table(trials))
-        for path in save(trials, out_dir):
-            print(f"saved: {path}")
-        return 1 if any(outcome.failed for outcome in outcomes) else 0
-
-    def _models(self, out_dir: Path) -> dict[tuple[str, int], Path]:
-        """Every user's model, trained unless cached, `jobs` users at a time."""
-        models, missing = {}, []
-        for severity, seed in self.users():
-            session = collection_session(severity, seed, self.options)
-            model = model_path(out_dir, severity, seed, self.options, session)
-            if model.exists():
-                print(f"  {severity} seed {seed}: model {model} (cached)", flush=True)
-            else:
-                missing.append((severity, seed, model))
-            models[severity, seed] = model
-        for (severity, seed, model), seconds in zip(
-            missing, _map(train_missing, missing, self.options, self.options.jobs), strict=True
-        ):
-            print(f"  {severity} seed {seed}: trained {model} in {seconds:.0f} s", flush=True)
-        return models
-
-
-def train_missing(user: tuple[str, int, Path], options: IaMapAdlConfig) -> float:
-    """Train one user's model from their session (rebuilt here: workers get plain values)."""
-    severity, seed, path = user
-    started = time.perf_counter()
-    train_user(collection_session(severity, seed, options), seed, options, path)
-    return time.perf_counter() - started
-
-
-def _map(function: Any, items: Sequence[Any], options: Any, workers: int) -> Iterator[Any]:
-    """`function(item, options)` for each item, in order, `workers` processes at a time."""
-    if workers <= 1 or len(items) <= 1:
-        yield from (function(item, options) for item in items)
-        return
-    # Fresh interpreters: the parent has torch (training) and threads; forking those is unsafe.
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [pool.submit(function, item, options) for item in items]
-        yield from (future.result() for future in futures)
+            write_summary_csv(trials, out_dir / "summary.csv"), *plots]  # fmt: skip
 
 
 # --- running trials --------------------------------------------------------------------
@@ -550,14 +379,7 @@ class TrialJob:
     record: str | None
 
 
-@dataclass(frozen=True, slots=True)
-class TrialOutcome:
-    trial: Trial
-    failed: bool
-    reason: str
-
-
-def run_job(job: TrialJob, *, quiet: bool = True) -> TrialOutcome:
+def run_job(job: TrialJob, *, quiet: bool = True) -> Outcome[Trial]:
     """One trial: the study's pipeline variant for this user and condition, run to its end."""
     pipeline = config.build(job.tables, Path(job.pipeline))
     cfg = build_variant(pipeline, job.condition, severity=job.severity, seed=job.seed,
@@ -568,27 +390,110 @@ def run_job(job: TrialJob, *, quiet: bool = True) -> TrialOutcome:
         Path(job.record).parent.mkdir(parents=True, exist_ok=True)
     status = StatusLine(enabled=False if quiet else None)
     report = adl_run.run(cfg, record=job.record, status=status)
-    return TrialOutcome(trial_of(job.condition, report), report.exit_code != 0, report.run.reason)
+    return Outcome(trial_of(job.condition, report), report.exit_code != 0, report.run.reason)
 
 
-def run_trials(jobs: Sequence[TrialJob], workers: int, *, quiet: bool) -> list[TrialOutcome]:
-    """Every job, `workers` at a time; printed as each ends, returned in the jobs' order."""
-    if workers <= 1 or len(jobs) <= 1:
-        return [_report(job, run_job(job, quiet=quiet)) for job in jobs]
-    outcomes = _map(_run_quietly, jobs, None, workers)
-    return [_report(job, outcome) for job, outcome in zip(jobs, outcomes, strict=True)]
+def trial_of(condition: Condition, report: adl_run.AdlReport) -> Trial:
+    """The metrics of one run; a run without a verdict counts as an 'error' outcome."""
+    r = report.result
+    return Trial(
+        condition=condition,
+        severity=report.severity,
+        seed=report.seed,
+        outcome=r.outcome.value if r is not None and report.exit_code == 0 else "error",
+        time_s=r.elapsed if r is not None else float("nan"),
+        collisions=r.total_collisions if r is not None else 0,
+        mode_switches=report.intended_switches + report.unintended_switches,
+        unintended_switches=report.unintended_switches,
+    )
 
 
-def _run_quietly(job: TrialJob, _: None) -> TrialOutcome:
-    return run_job(job)
+# --- the study -------------------------------------------------------------------------
 
 
-def _report(job: TrialJob, outcome: TrialOutcome) -> TrialOutcome:
-    trial = outcome.trial
-    if outcome.failed:
-        print(f"    {job.condition.label} {trial.user}: run failed: {outcome.reason}",
-              file=sys.stderr, flush=True)  # fmt: skip
-    print(f"    {job.condition.label} {trial.user}: {trial.outcome}, {trial.time_s:.1f} s, "
-          f"{trial.collisions} collisions, {trial.mode_switches} mode switches "
-          f"({trial.unintended_switches} unintended)", flush=True)  # fmt: skip
-    return outcome
+class IaMapAdl(TrialStudy[TrialJob, Trial]):
+    """Every user under every condition; models are trained per user before their trials."""
+
+    Config = IaMapAdlConfig
+    run_one = staticmethod(run_job)
+
+    @property
+    def options(self) -> IaMapAdlConfig:
+        return self.config  # type: ignore[return-value]
+
+    def users(self) -> list[tuple[str, int]]:
+        return [(str(s), seed) for s in self.options.severities for seed in self.options.seeds]
+
+    def check(self, pipeline: PipelineConfig) -> Sequence[str]:
+        """Every condition's pipeline validates and chains (IA with a placeholder model)."""
+        lines = []
+        severity, seed = self.users()[0] if self.users() else ("mild", 0)
+        for condition in self.options.conditions:
+            cfg = build_variant(pipeline, condition, severity=severity, seed=seed,
+                                time_limit=self.options.time_limit,
+                                safety=self.options.safety)  # fmt: skip
+            lines.append(f"{condition.label}: " + " -> ".join(f.plugin for f in cfg.filters))
+        lines.append(f"{len(self.users())} users x {len(self.options.conditions)} conditions; "
+                     f"results in {self.out_dir(pipeline)}")  # fmt: skip
+        return lines
+
+    def prepare(self, pipeline: PipelineConfig, options: RunOptions) -> list[TrialJob]:
+        """Check every variant, train the models that are missing; a job per trial."""
+        study, out_dir = self.options, self.out_dir(pipeline)
+        self.check(pipeline)  # fail on a bad variant before any training
+        users = self.users()
+        print(f"ia-map-adl: {len(users)} users x {len(study.conditions)} conditions "
+              f"({', '.join(c.label for c in study.conditions)})", flush=True)  # fmt: skip
+        missing = results.plots_missing()
+        if missing is not None:
+            print(f"ia-map-adl: {missing}", file=sys.stderr, flush=True)
+        models = self._models(out_dir) if any(c.interface_aware for c in study.conditions) else {}
+        return [
+            TrialJob(
+                pipeline=str(pipeline.path), tables=dict(pipeline.raw), condition=condition,
+                severity=severity, seed=seed,
+                time_limit=options.duration or study.time_limit,
+                model=str(models[severity, seed]) if condition.interface_aware else None,
+                safety=dict(study.safety),
+                record=str(options.record / f"{condition.value}-{severity}-{seed}.mcap")
+                if options.record is not None else None,
+            )
+            for severity, seed in users
+            for condition in study.conditions
+        ]  # fmt: skip
+
+    def label(self, job: TrialJob) -> str:
+        return f"{job.condition.label} {job.severity}-{job.seed}"
+
+    def summary(self, record: Trial) -> str:
+        return (f"{record.outcome}, {record.time_s:.1f} s, {record.collisions} collisions, "
+                f"{record.mode_switches} mode switches ({record.unintended_switches} "
+                "unintended)")  # fmt: skip
+
+    def table(self, records: Sequence[Trial]) -> str:
+        return format_table(records)
+
+    def save(self, records: Sequence[Trial], out_dir: Path) -> list[Path]:
+        return save(records, out_dir)
+
+    def _models(self, out_dir: Path) -> dict[tuple[str, int], Path]:
+        """Every user's model, trained unless cached, `jobs` users at a time."""
+        models, missing = {}, []
+        for severity, seed in self.users():
+            session = collection_session(severity, seed, self.options)
+            model = model_path(out_dir, severity, seed, self.options, session)
+            if model.exists():
+                print(f"  {severity} seed {seed}: model {model} (cached)", flush=True)
+            else:
+                missing.append((severity, seed, model, self.options))
+            models[severity, seed] = model
+        if missing:
+            require_module("torch", "ia-map-adl: training the IA-Map users' models",
+                           "pip install torch==2.13.0 -e '.[train]'")  # fmt: skip
+
+        def trained(index: int, seconds: float) -> None:
+            severity, seed, model, _ = missing[index]
+            print(f"  {severity} seed {seed}: trained {model} in {seconds:.0f} s", flush=True)
+
+        pool.run_all(train_missing, missing, self.options.jobs, on_result=trained)
+        return models

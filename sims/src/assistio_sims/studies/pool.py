@@ -185,7 +185,7 @@ def serve() -> None:
     request = sys.stdin.buffer
     sys.path[:] = pickle.load(request)
     function, item = pickle.load(request)
-    threading.Thread(target=_stop_when_orphaned, args=(request,), daemon=True).start()
+    threading.Thread(target=_stop_when_orphaned, args=(request.fileno(),), daemon=True).start()
     try:
         reply = pickle.dumps((True, function(item), None))
     except Exception as exc:  # raised again in the parent
@@ -199,6 +199,9 @@ def serve() -> None:
         answer.close()
 
 
-def _stop_when_orphaned(request: Any) -> None:
-    request.read()  # returns at end of file: the parent closed our stdin or died
+def _stop_when_orphaned(fd: int) -> None:
+    # The parent writes nothing after the call: the end of the file means it is gone. The
+    # raw descriptor, not sys.stdin: a daemon thread must not hold a buffer's lock at exit.
+    while os.read(fd, 1 << 12):
+        pass
     os.kill(os.getpid(), signal.SIGTERM)
