@@ -84,9 +84,11 @@ def run_all(
                         continue
                     selector.unregister(worker.fd)
                     del live[worker.fd]
-                    results[worker.index] = worker.result()
+                    results[worker.index] = _result(worker, signals)
                     if on_result is not None:
                         on_result(worker.index, results[worker.index])
+            if signals:  # one that came as the last item ended
+                raise Stopped(signals[0])
         finally:
             _stop(list(live.values()), signals, grace_s)
     return [results[i] for i in range(len(items))]
@@ -133,6 +135,17 @@ class _Worker:
         if not ok:
             raise value from RemoteTraceback(remote)
         return value
+
+
+def _result(worker: _Worker, signals: list[int]) -> Any:
+    """The worker's result; its death during a stop is the stop (a Ctrl-C reaches a worker
+    still being started, before it has a process group of its own)."""
+    try:
+        return worker.result()
+    except WorkerError:
+        if signals:
+            raise Stopped(signals[0]) from None
+        raise
 
 
 def _stop(workers: list[_Worker], signals: list[int], grace_s: float) -> None:
