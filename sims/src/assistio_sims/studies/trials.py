@@ -62,9 +62,13 @@ def run_trials(
     *,
     report: Callable[[J, Outcome[R]], None],
     quiet: bool = False,
+    status: StatusLine | None = None,
 ) -> list[Outcome[R]]:
-    """Every job, `workers` processes at a time; `report` as each ends; in the jobs' order."""
-    status = StatusLine(enabled=False if quiet else None)
+    """Every job, `workers` processes at a time; `report` as each ends; in the jobs' order.
+
+    The progress line goes to `status` (default: stderr where it is a terminal).
+    """
+    status = status or StatusLine(enabled=False if quiet else None)
     done: dict[int, Outcome[R]] = {}
 
     def ended(index: int, outcome: Outcome[R]) -> None:
