@@ -18,7 +18,7 @@ import pytest
 
 from assistio import config, study
 from assistio.errors import ConfigurationError
-from assistio_sims.studies import ia_map_adl
+from assistio_sims.studies import ia_map_adl, results, trials
 from assistio_sims.studies.ia_map_adl import (
     Condition,
     IaMapAdl,
@@ -222,3 +222,44 @@ def test_every_condition_runs_a_short_trial_to_a_timeout(
     with (out / "trials.csv").open() as fh:
         assert {r["outcome"] for r in csv.DictReader(fh)} == {"timeout"}
     assert len(list((out / "models").glob("*.safetensors"))) == 1
+
+
+def _quick(tmp_path: Path, **replace: str) -> config.PipelineConfig:
+    text = re.sub(r'out_dir = "[^"]*"', f'out_dir = "{tmp_path / "results"}"', QUICK.read_text())
+    for old, new in replace.items():
+        text = re.sub(old, new, text, count=1, flags=re.M)
+    return config.parse(text, tmp_path / "ia-map-adl-quick.toml")
+
+
+def test_missing_torch_is_one_line_before_any_training_or_trial(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cfg = _quick(tmp_path, **{r"^collection_sets = \d+": "collection_sets = 2"})
+    plan = study.create(cfg)
+    assert isinstance(plan, IaMapAdl)
+    find_spec = trials.importlib.util.find_spec
+    monkeypatch.setattr(trials.importlib.util, "find_spec",
+                        lambda name: None if name == "torch" else find_spec(name))  # fmt: skip
+    with pytest.raises(trials.MissingDependency) as err:
+        plan.prepare(cfg, study.RunOptions(quiet=True))
+    assert str(err.value) == (
+        "ia-map-adl: training the IA-Map users' models needs torch: "
+        "pip install torch==2.13.0 (the CPU build; see the README)"
+    )
+    assert not (tmp_path / "results").exists()
+
+
+def test_without_matplotlib_the_study_says_so_first_and_saves_all_but_the_plots(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(results, "plots_missing", lambda: "no plots: matplotlib is missing")
+    cfg = _quick(tmp_path, **{r"^seeds = \[0\]": 'seeds = [0, 1]\nconditions = ["std-map"]'})
+    plan = study.create(cfg)
+    assert isinstance(plan, IaMapAdl)
+    jobs = plan.prepare(cfg, study.RunOptions(duration=5.0, record=tmp_path / "logs"))
+    assert [(j.condition, j.seed, j.time_limit, j.model) for j in jobs] == [
+        (Condition.STD_MAP, 0, 5.0, None), (Condition.STD_MAP, 1, 5.0, None)]  # fmt: skip
+    assert jobs[1].record == str(tmp_path / "logs" / "std-map-mild-1.mcap")
+    assert capsys.readouterr().err == "ia-map-adl: no plots: matplotlib is missing\n"
+    names = {p.name for p in save(TRIALS, tmp_path / "out")}
+    assert names == {"table.txt", "trials.csv", "summary.csv"}

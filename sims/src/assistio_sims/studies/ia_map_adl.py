@@ -16,6 +16,8 @@ results as one after the other.
 
 The per-condition table (success rate, completion time, collisions, mode switches,
 unintended mode switches) is printed and saved with the per-trial CSV and the plots.
+Running, stopping and reporting the trials is `trials.TrialStudy`'s; this module holds
+the study's conditions, users, models and metrics.
 """
 
 from __future__ import annotations
@@ -489,7 +491,7 @@ class IaMapAdl(TrialStudy[TrialJob, Trial]):
             models[severity, seed] = model
         if missing:
             require_module("torch", "ia-map-adl: training the IA-Map users' models",
-                           "pip install torch==2.13.0 -e '.[train]'")  # fmt: skip
+                           "pip install torch==2.13.0 (the CPU build; see the README)")  # fmt: skip
 
         def trained(index: int, seconds: float) -> None:
             severity, seed, model, _ = missing[index]
