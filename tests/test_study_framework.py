@@ -155,6 +155,7 @@ def test_require_returns_the_simulator_of_that_name_and_kind(tmp_path: Path) -> 
     assert str(err.value) == "[sim.user] box: [sim.box] is not another box"
     with pytest.raises(ConfigurationError) as err:
         context.require("world", _Box, wanted_by="arm world")
-    assert str(err.value) == "arm world: no [sim.world] is running before it (running: box)"
+    assert str(err.value) == ("arm world: no [sim.world] is running (running: box); "
+                              "list [sim.world] before it")  # fmt: skip
     with pytest.raises(ConfigurationError, match=r"\[sim.box\] is not a _Other$"):
         context.require("box", _Other, wanted_by="x")

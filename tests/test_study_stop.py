@@ -13,9 +13,9 @@ from __future__ import annotations
 import os
 import queue
 import re
-import shutil
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -25,12 +25,12 @@ from pathlib import Path
 import pytest
 
 QUICK = Path(__file__).resolve().parents[1] / "sims" / "studies" / "ia-map-adl-quick.toml"
-ASSISTIO = shutil.which("assistio")
+#: `assistio` as its console script runs it, without depending on PATH.
+ASSISTIO = [sys.executable, "-m", "assistio.cli"]
 TRIAL_LINE = re.compile(r"^    Std-Map mild-\d: timeout, ")
 
 pytestmark = [
     pytest.mark.slow,
-    pytest.mark.skipif(ASSISTIO is None, reason="the assistio command is not installed"),
     pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc"),
 ]
 
@@ -105,8 +105,7 @@ def _watched(process: subprocess.Popen[str]) -> Iterator[set[tuple[int, int]]]:
 def _stop_study(tmp_path: Path, send: list[tuple[str, int]]) -> tuple[int, list[str], str]:
     """Run the tiny study, wait for a finished trial, send the signals, check that nothing
     of it is left when it exits and 5 s later; its exit code, stdout lines and stderr."""
-    assert ASSISTIO is not None
-    study = subprocess.Popen([ASSISTIO, "run", "--quiet", str(_tiny_study(tmp_path))],
+    study = subprocess.Popen([*ASSISTIO, "run", "--quiet", str(_tiny_study(tmp_path))],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              start_new_session=True)  # fmt: skip
     assert study.stdout is not None and study.stderr is not None

@@ -49,7 +49,8 @@ class SimContext:
         if sim is None:
             known = ", ".join(self._running) or "none"
             raise ConfigurationError(
-                f"{wanted_by}: no [sim.{name}] is running before it (running: {known})"
+                f"{wanted_by}: no [sim.{name}] is running (running: {known}); "
+                f"list [sim.{name}] before it"
             )
         if not isinstance(sim, kind):
             raise ConfigurationError(
