@@ -115,6 +115,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _run_study(plan: study.Study, pipeline: config.PipelineConfig, args: argparse.Namespace) -> int:
+    """The study's own run; stopped by a signal, it ends with one line as a plain run does."""
     options = study.RunOptions(duration=args.duration, quiet=args.quiet,
                                record=Path(args.record) if args.record else None)  # fmt: skip
     try:

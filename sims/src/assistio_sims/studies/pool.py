@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any, TypeVar
 
+from assistio.errors import AssistioError
 from assistio.study import STOP_SIGNALS, Stopped
 
 T = TypeVar("T")
@@ -37,7 +38,7 @@ _SERVE = "from assistio_sims.studies.pool import serve; serve()"
 _POLL_S = 0.1
 
 
-class WorkerError(RuntimeError):
+class WorkerError(AssistioError):
     """A worker ended without a result (killed from outside, out of memory, ...)."""
 
 
