@@ -28,23 +28,21 @@ from assistio.messages import (
     TrackedPose,
     Twist,
 )
-from assistio.safety import SafetyStage
+from assistio.safety import AgeLimits, SafetyStage
 
 PERIOD = 0.01
 Q = np.array([0.0, -1.2, 1.6, -1.97, -1.57, 0.0])
 DESCRIPTION = devices.load("generic-6dof")
 LIMITS = DESCRIPTION.limits
 KIN = KinematicModel.from_device(DESCRIPTION)
+AGES = AgeLimits(command=0.05, sample=0.05, state=0.05)
 
 
 def stage(modes: set[CommandMode] | None = None, **safety: object) -> SafetyStage:
     caps = ArmCapabilities(
         "generic-6dof", 6, frozenset(modes or {CommandMode.JOINT_VELOCITY}), 500.0
     )
-    s = SafetyStage(
-        caps, DESCRIPTION, KIN, SafetySection(**safety), period=PERIOD, max_command_age=0.05,
-        max_state_age=0.05,
-    )  # fmt: skip
+    s = SafetyStage(caps, DESCRIPTION, KIN, SafetySection(**safety), period=PERIOD, ages=AGES)
     s.reset()
     return s
 
@@ -377,7 +375,7 @@ def test_an_impedance_for_an_arm_described_without_limits_is_a_stop() -> None:
     ur = devices.load("ur5e")
     caps = ArmCapabilities("ur5e", 6, frozenset({CommandMode.CARTESIAN_IMPEDANCE}), 500.0)
     s = SafetyStage(caps, ur, KinematicModel.from_device(ur), SafetySection(), period=PERIOD,
-                    max_command_age=0.05)  # fmt: skip
+                    ages=AGES)  # fmt: skip
     s.reset()
     command, event = s.step(frame(100.0, impedance=ImpedanceCommand(
         100.0, np.zeros(6), np.ones(6), np.ones(6))), 100.0, {"impedance": "fsm"})  # fmt: skip

@@ -174,9 +174,7 @@ class Runner:
             self.arm.kinematics,
             config.safety,
             period=config.pipeline.period,
-            max_command_age=ages.command,
-            max_sample_age=ages.sample,
-            max_state_age=ages.state,
+            ages=ages,
         )
         # Filters see the devices through read-only views, never the drivers themselves.
         self.arm_view = ArmView(self.arm)

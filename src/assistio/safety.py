@@ -140,21 +140,17 @@ class SafetyStage:
         config: SafetySection,
         *,
         period: float,
-        max_command_age: float,
-        max_sample_age: float | None = None,
-        max_state_age: float | None = None,
+        ages: AgeLimits,
     ) -> None:
+        """`ages` come from `assistio.pipeline.age_limits`: the configuration's, within the
+        arm's hold; `config` gives the velocity and acceleration scales and the workspace."""
         limits = description.limits
         if limits is None:
             raise ValueError(f"device {description.name} has no [limits] table")
         self.capabilities = capabilities
         self.kinematics = kinematics
         self.period = period
-        self.ages = AgeLimits(
-            command=max_command_age,
-            sample=config.max_sample_age or max_sample_age or max_command_age,
-            state=config.max_state_age or max_state_age or max_command_age,
-        )
+        self.ages = ages
         vs, acs = config.velocity_scale, config.acceleration_scale
         self.joint_velocity = np.asarray(limits.joint_velocity, dtype=float) * vs
         self.joint_acceleration = np.asarray(limits.joint_acceleration, dtype=float) * acs
@@ -191,10 +187,6 @@ class SafetyStage:
     @property
     def max_command_age(self) -> float:
         return self.ages.command
-
-    @property
-    def max_sample_age(self) -> float:
-        return self.ages.sample
 
     @property
     def stopped_for(self) -> str | None:
