@@ -3,14 +3,17 @@
 The emulator (sims/src/assistio_sims/kinova) and the driver (plugins/assistio-kinova)
 share no code: they meet at the SDK's C API, the emulator's C shim loaded with ctypes
 exactly as the driver loads Kinova's library.
+
+Every test with a stream thread runs on a simulated clock (the `simulated_clock`
+fixture): the driver's stream, the emulated controller and world, and the test's own
+waits and stamps all take virtual time, so rates and stop times are exact whatever the
+machine's load.
 """
 
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
-import threading
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -18,7 +21,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from assistio import config, devices
+from assistio import clock, config, devices
+from assistio.clock import SimulatedClock
 from assistio.errors import DeviceFault, DeviceNotFoundError, LifecycleError, ProtocolError
 from assistio.frame import Frame
 from assistio.lifecycle import State
@@ -35,6 +39,7 @@ from assistio_kinova.errors import (
     error_for,
 )
 from assistio_kinova.sdk import HandMode, PositionType
+from assistio_kinova.stream import PERIOD
 from assistio_kinova.units import FingerScale, degrees, radians, values
 from assistio_sims.kinova import KinovaEmulator
 from fixtures.emulators import JACO_START as START
@@ -93,14 +98,14 @@ class FakeSDK:
 
 
 @pytest.fixture
-def fake(monkeypatch: pytest.MonkeyPatch) -> FakeSDK:
+def fake(monkeypatch: pytest.MonkeyPatch, simulated_clock: SimulatedClock) -> FakeSDK:
     library = FakeSDK()
     monkeypatch.setattr(sdk, "load", lambda path: library)
     return library
 
 
 def joint(*dq: float) -> ArmCommand:
-    return ArmCommand(joint=JointCommand(time.monotonic(), np.array(dq, dtype=float)))
+    return ArmCommand(joint=JointCommand(clock.now(), np.array(dq, dtype=float)))
 
 
 # The C layout -----------------------------------------------------------------------------
@@ -206,7 +211,7 @@ def test_a_failing_call_in_the_stream_thread_is_reraised_by_check(fake: FakeSDK)
         arm.write(joint(0, 0, 0, 0, 0, 0, 0.1))
         arm.check()
         fake.codes["SendBasicTrajectory"] = 9999
-        time.sleep(0.05)
+        clock.sleep(0.05)
         nack = r"returned 9999 \(ERROR_NACK_RECEIVED\)"
         with pytest.raises(KinovaDeviceFault, match=nack) as raised:
             arm.check()
@@ -284,7 +289,7 @@ def test_points_carry_deg_s_or_the_twist_and_fingers_in_velocity_mode(fake: Fake
         assert np.allclose(np.degrees(state.q), fake.angles) and state.gripper == 0.5
         arm.activate()
         sent = arm.write(joint(0.1, 0, 0, 0, 0, 0, -0.2))
-        time.sleep(0.03)
+        clock.sleep(0.03)
         point = fake.points[-1].Position
         assert point.Type == PositionType.ANGULAR_VELOCITY
         assert point.Actuators.Actuator1 == np.float32(np.degrees(0.1))
@@ -292,10 +297,10 @@ def test_points_carry_deg_s_or_the_twist_and_fingers_in_velocity_mode(fake: Fake
         assert sent.joint is not None and sent.joint.values[0] == radians(
             np.float32(np.degrees(0.1))
         )
-        now = time.monotonic()
+        now = clock.now()
         arm.write(ArmCommand(twist=Twist(now, np.array([0.05, 0, 0, 0, 0, 0.3])),
                              gripper=GripperCommand(now, -0.5)))  # fmt: skip
-        time.sleep(0.03)
+        clock.sleep(0.03)
         point = fake.points[-1].Position
         assert point.Type == PositionType.CARTESIAN_VELOCITY
         assert (point.CartesianPosition.X, point.CartesianPosition.ThetaZ) == (
@@ -315,19 +320,20 @@ def test_an_expired_command_erases_the_fifo_and_silences_the_stream(fake: FakeSD
         arm.command_timeout = 0.03
         arm.activate()
         arm.write(joint(0.1, 0, 0, 0, 0, 0, 0))
-        time.sleep(0.1)
+        clock.sleep(0.1)
         sent = len(fake.points)
-        time.sleep(0.05)
+        clock.sleep(0.05)
         assert len(fake.points) == sent
         assert arm.stream_stats.expiries == 1 and fake.count("EraseAllTrajectories") == 2
         arm.write(joint(0.1, 0, 0, 0, 0, 0, 0))  # a fresh command resumes the stream
-        time.sleep(0.03)
+        clock.sleep(0.03)
         assert len(fake.points) > sent
 
 
 def test_move_home_waits_for_the_arm_and_then_holds_still(fake: FakeSDK) -> None:
     with Jaco(JacoConfig(library="fake", home_on_activate=True)) as arm:
         arm.activate()
+        clock.sleep(PERIOD)  # one cycle of the stream
         assert fake.count("MoveHome") == 1
         assert fake.calls.index("MoveHome") < fake.calls.index("SendBasicTrajectory")
         arm.move_home()
@@ -338,7 +344,7 @@ def test_move_home_waits_for_the_arm_and_then_holds_still(fake: FakeSDK) -> None
 # Against the emulator ---------------------------------------------------------------------
 
 @pytest.fixture
-def emulator() -> Iterator[KinovaEmulator]:
+def emulator(simulated_clock: SimulatedClock) -> Iterator[KinovaEmulator]:
     with jaco_emulator() as emu:
         yield emu
 
@@ -356,13 +362,13 @@ class Probe:
     def __init__(self, emulator: KinovaEmulator) -> None:
         self.world = emulator.world
         self.samples: list[tuple[float, float]] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._stop = clock.Event("the probe to stop")
+        self._thread = clock.Thread(target=self._run, name="probe", daemon=True)
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self.samples.append((time.monotonic(), float(np.abs(self.world.state().dq).max())))
-            time.sleep(0.001)
+            self.samples.append((clock.now(), float(np.abs(self.world.state().dq).max())))
+            self._stop.wait(0.001)
 
     def at_rest_since(self) -> float | None:
         """When the arm last came to rest (and stayed), or None if it still moves."""
@@ -383,31 +389,36 @@ class Probe:
         self._thread.join()
 
 
-def stream_for(arm: Jaco, seconds: float, command: Callable[[], ArmCommand]) -> None:
-    """Write like a 100 Hz pipeline on its own clock, checking the driver every tick."""
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
+def stream_for(arm: Jaco, seconds: float, command: Callable[[], ArmCommand]) -> float:
+    """Write like a 100 Hz pipeline (absolute deadlines), checking the driver every tick;
+    returns the time of the last write."""
+    due = clock.now()
+    for _ in range(round(seconds / PERIOD)):
+        written = clock.now()
         arm.write(command())
         arm.check()
-        time.sleep(0.01)
+        due += PERIOD
+        clock.sleep_until(due)
+    return written
 
 
 def test_the_velocity_stream_runs_at_100_hz(jaco: Jaco, emulator: KinovaEmulator) -> None:
     jaco.activate()
-    time.sleep(0.05)
-    consumed, sent, start = emulator.jaco.consumed, jaco.stream_stats.points, time.monotonic()
+    clock.sleep(0.05)
+    consumed, sent, start = emulator.jaco.consumed, jaco.stream_stats.points, clock.now()
     stream_for(jaco, 2.0, lambda: joint(0, 0, 0, 0, 0, 0, 0.2))
-    elapsed = time.monotonic() - start
+    elapsed = clock.now() - start
     consumed = emulator.jaco.consumed - consumed
     sent = jaco.stream_stats.points - sent
     print(
-        f"\nstream: {sent / elapsed:.1f} Hz sent, {consumed / elapsed:.1f} Hz consumed by the "
-        f"emulated controller over {elapsed:.2f} s; FIFO {emulator.jaco.fifo_count} points, "
+        f"\nstream: {sent} points sent, {consumed} consumed by the emulated controller over "
+        f"{elapsed:.2f} s; FIFO {emulator.jaco.fifo_count} points, "
         f"{jaco.stream_stats.resyncs} resyncs"
     )
-    assert consumed / elapsed == pytest.approx(100.0, rel=0.05)
-    assert sent / elapsed == pytest.approx(100.0, rel=0.05)
-    assert emulator.jaco.fifo_count <= 3  # nothing queues up behind the arm
+    assert elapsed == pytest.approx(2.0, abs=1e-9)
+    assert (sent, consumed) == (200, 200)  # 100 Hz on virtual time: no jitter to allow for
+    assert jaco.stream_stats.resyncs == 0
+    assert emulator.jaco.fifo_count <= 1  # nothing queues up behind the arm
 
 
 def test_the_arm_stops_within_50_ms_of_the_stream_stopping(
@@ -416,9 +427,8 @@ def test_the_arm_stops_within_50_ms_of_the_stream_stopping(
     jaco.command_timeout = 0.03
     jaco.activate()
     with Probe(emulator) as probe:
-        stream_for(jaco, 0.5, lambda: joint(0, 0, 0, 0, 0, 0, 0.3))
-        last_write = time.monotonic()
-        time.sleep(0.25)
+        last_write = stream_for(jaco, 0.5, lambda: joint(0, 0, 0, 0, 0, 0, 0.3))
+        clock.sleep(0.25)
     last_point = jaco.stream_stats.last_sent
     rest = probe.at_rest_since()
     assert last_point is not None and rest is not None, "the arm never stopped"
@@ -429,7 +439,7 @@ def test_the_arm_stops_within_50_ms_of_the_stream_stopping(
         f"{jaco.command_timeout * 1e3:.0f} ms)"
     )
     assert rest - last_point <= 0.05
-    assert rest - last_write <= jaco.command_timeout + 0.05
+    assert jaco.command_timeout <= rest - last_write <= jaco.command_timeout + 0.05
     assert jaco.stream_stats.expiries == 1
 
 
@@ -443,16 +453,16 @@ def test_angle_velocity_and_finger_round_trips_are_exact(
     jaco.activate()
     sent = jaco.write(joint(0, 0, np.radians(10.0), 0, 0, 0, 0))
     assert sent.joint is not None and np.degrees(sent.joint.values[2]) == pytest.approx(10.0)
-    closing = GripperCommand(time.monotonic(), -0.25)
+    closing = GripperCommand(clock.now(), -0.25)
     stream_for(jaco, 0.3, lambda: ArmCommand(
-        joint=JointCommand(time.monotonic(), sent.joint.values),  # type: ignore[union-attr]
-        gripper=GripperCommand(time.monotonic(), closing.velocity),
+        joint=JointCommand(clock.now(), sent.joint.values),  # type: ignore[union-attr]
+        gripper=GripperCommand(clock.now(), closing.velocity),
     ))  # fmt: skip
     moving = jaco.robot_state()
     assert moving.dq[2] == sent.joint.values[2]  # 10 deg/s, bit for bit
     assert moving.finger_rates.tolist() == [1700.0] * 3  # 0.25 of 6800 units per second
     assert jaco.fingers.opening_rate(1700.0) == closing.velocity
-    time.sleep(0.1)  # the command expires and the arm stops
+    clock.sleep(0.1)  # the command expires and the arm stops
     state = jaco.robot_state()
     assert not np.any(state.dq) and not np.any(state.finger_rates)
     assert np.array_equal(np.float32([jaco.fingers.position(state.gripper)] * 3),
@@ -467,7 +477,7 @@ def test_sdk_error_codes_from_the_emulator_become_driver_errors_and_recover_clea
     jaco.activate()
     jaco.write(joint(0, 0, 0, 0, 0, 0, 0.1))
     emulator.joint_fault(3)
-    time.sleep(0.05)
+    clock.sleep(0.05)
     with pytest.raises(KinovaDeviceFault, match=r"SendBasicTrajectory\(\) returned 9999 "
                        r"\(ERROR_NACK_RECEIVED\)") as fault:  # fmt: skip
         jaco.check()
@@ -498,6 +508,7 @@ PIPELINE = """
 rate = 100
 max_command_age = 0.05
 status = false
+clock = "simulated"
 
 [sim.world]
 arm = "kinova-j2s7s300"
