@@ -42,7 +42,7 @@ def _states(log: Path) -> list[tuple[float, list[float], float]]:
 
 
 @pytest.mark.slow
-def test_the_adl_pipeline_runs_faster_than_real_time_and_repeats_exactly(
+def test_the_adl_pipeline_repeats_exactly_on_the_simulated_clock(
     adl_simulated: Path, tmp_path: Path
 ) -> None:
     runs = []
@@ -54,8 +54,8 @@ def test_the_adl_pipeline_runs_faster_than_real_time_and_repeats_exactly(
         wall = time.monotonic() - started
         assert result.exit_code == EXIT_OK, result.reason
         runs.append(_states(log))
-        print(f"\n8 s of the ADL pipeline in {wall:.1f} s")
-        assert wall < 8.0
+        # Its speed against real time is benchmarks/loop_rate.py's figure, not CI's.
+        print(f"\n8 s of the ADL pipeline in {wall:.1f} s of wall time")
     first, second = runs
     assert len(first) == 960  # 8 s at 120 Hz, exactly: virtual time has no jitter
     assert first[-1][0] - first[0][0] == pytest.approx(959 / 120.0, abs=1e-9)
