@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from assistio import clock
+from assistio.clock import SimulatedClock
 from assistio.errors import ConfigurationError
 from assistio.kinematics import KinematicModel
 from assistio.scene import Scene
@@ -138,14 +140,17 @@ def test_commands_without_max_age_never_expire(arm: KinematicModel) -> None:
     assert world.state().dq[0] == pytest.approx(0.5) and world.state().expired_commands == 0
 
 
-def test_world_thread_stops_an_arm_whose_pipeline_stalled(arm: KinematicModel) -> None:
+def test_world_thread_stops_an_arm_whose_pipeline_stalled(
+    arm: KinematicModel, simulated_clock: SimulatedClock
+) -> None:
     with World(arm, Scene.load("empty"), q0=READY) as world:
         world.set_joint_velocity([1.0, 0, 0, 0, 0, 0], max_age=0.05)
-        time.sleep(0.25)
+        clock.sleep(0.25)
         state = world.state()
     assert state.expired_commands == 1
     assert state.dq[0] == 0.0
-    assert 0.04 <= state.q[0] - READY[0] <= 0.08
+    # 1 rad/s for the command's 50 ms of virtual time, give or take the step it expired in
+    assert state.q[0] - READY[0] == pytest.approx(0.05, abs=1.5e-3)
     assert world.state().q[0] == state.q[0]  # and it stays put
 
 
@@ -228,14 +233,17 @@ def test_allowed_contacts_and_non_colliding_objects_are_skipped(arm: KinematicMo
 # -- the world's own thread -------------------------------------------------------------------
 
 
-def test_world_thread_keeps_its_own_rate(arm: KinematicModel) -> None:
+def test_world_thread_keeps_its_own_rate(
+    arm: KinematicModel, simulated_clock: SimulatedClock
+) -> None:
     with World(arm, Scene.load("table"), q0=READY, rate_hz=1000.0) as world:
-        time.sleep(0.05)
-        s0, t0 = world.state().steps, time.monotonic()
-        time.sleep(0.5)
-        s1, t1 = world.state().steps, time.monotonic()
-    rate = (s1 - s0) / (t1 - t0)
-    assert rate == pytest.approx(1000.0, rel=0.05)
+        clock.sleep(0.05)
+        s0, t0 = world.state().steps, clock.now()
+        clock.sleep(0.5)
+        s1, t1 = world.state().steps, clock.now()
+    assert t1 - t0 == pytest.approx(0.5, abs=1e-12)
+    assert (s0, s1 - s0) == (50, 500)  # 1 kHz of virtual time, no step lost or doubled
+    assert world.state().overruns == 0
     assert not world.running
     world.stop()  # idempotent
 
