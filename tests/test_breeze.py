@@ -1,13 +1,14 @@
 """The Breeze driver against its emulator over the in-process HID bus, and its codec.
 
 The emulator encodes from devices/breeze alone and the driver decodes the same
-description independently, so agreement here means both follow the layout.
+description independently, so agreement here means both follow the layout. Emulator,
+bus, driver and test share a simulated clock (the `simulated_clock` fixture), so rates
+and latencies are exact on virtual time whatever the machine's load.
 """
 
 from __future__ import annotations
 
 import random
-import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack
 from pathlib import Path
@@ -16,7 +17,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from assistio import config, devices, logs
+from assistio import clock, config, devices, logs
+from assistio.clock import SimulatedClock
 from assistio.errors import (
     ConfigurationError,
     DeviceFault,
@@ -101,7 +103,7 @@ Emulators = Callable[..., BreezeEmulator]
 
 
 @pytest.fixture
-def emulator() -> Iterator[Emulators]:
+def emulator(simulated_clock: SimulatedClock) -> Iterator[Emulators]:
     with ExitStack() as started:
 
         def make(context: SimContext | None = None, **options: Any) -> BreezeEmulator:
@@ -111,7 +113,7 @@ def emulator() -> Iterator[Emulators]:
 
 
 @pytest.fixture
-def driver() -> Iterator[Callable[..., Breeze]]:
+def driver(simulated_clock: SimulatedClock) -> Iterator[Callable[..., Breeze]]:
     opened: list[Breeze] = []
 
     def make(**options: Any) -> Breeze:
@@ -126,10 +128,10 @@ def driver() -> Iterator[Callable[..., Breeze]]:
 
 
 def wait_for(predicate: Callable[[], bool], timeout: float = 1.0) -> None:
-    deadline = time.monotonic() + timeout
+    deadline = clock.now() + timeout
     while not predicate():
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.0002)
+        assert clock.now() < deadline, "timed out"
+        clock.sleep(0.0002)
 
 
 def next_value(breeze: Breeze, previous: float, timeout: float = 1.0) -> float:
@@ -203,7 +205,7 @@ def test_bad_reports_are_counted_and_skipped(
     good = breeze.reports
     wait_for(lambda: breeze.reports > good)  # the next good report after the faults
     assert abs(breeze.read().channels[0] + 2100.0) <= STEP / 2
-    time.sleep(0.02)
+    clock.sleep(0.02)
     assert breeze.corrupt == 5 and breeze.truncated == 4
     breeze.check()  # never a fault
     assert breeze.read().seq == breeze.reports
@@ -217,17 +219,17 @@ def test_unplug_raises_a_device_fault_within_100_ms(
         emu = emulator()
         breeze = driver()
         wait_for(lambda b=breeze: b.reports > 0)  # type: ignore[misc]
-        start = time.monotonic()
+        start = clock.now()
         emu.unplug()
         while True:
             try:
                 breeze.check()
             except DeviceFault as exc:
-                latencies.append(time.monotonic() - start)
+                latencies.append(clock.now() - start)
                 assert "inprocess:breeze-0" in str(exc)
                 break
-            assert time.monotonic() - start < 1.0, "unplug never noticed"
-            time.sleep(0.0005)
+            assert clock.now() - start < 1.0, "unplug never noticed"
+            clock.sleep(0.0005)
         breeze.close()
     print(f"unplug detected after {max(latencies) * 1e3:.2f} ms (max of 5)")
     assert max(latencies) < 0.1
@@ -258,10 +260,9 @@ def test_reports_come_at_the_configured_rate(
     breeze = driver()
     wait_for(lambda: breeze.reports > 0)
     first = breeze.read()
-    time.sleep(0.5)
+    clock.sleep(0.5)
     last = breeze.read()
-    rate = (last.seq - first.seq) / (last.t - first.t)
-    assert abs(rate - 120.0) < 6.0
+    assert (last.seq - first.seq, last.t - first.t) == (60, pytest.approx(0.5, abs=1e-9))
     assert breeze.info.rate_hz == 120.0 and breeze.info.channels == ("pressure_pa", "pressure")
     assert breeze.info.units == ("Pa", "1")
 
@@ -271,12 +272,12 @@ def test_a_silent_device_leaves_the_configure_time_zero_sample(
 ) -> None:
     emu = emulator(pressure_pa=3000.0)
     emu.stall(0.2)
-    before = time.monotonic()
+    before = clock.now()
     breeze = driver()
-    time.sleep(0.05)
+    clock.sleep(0.05)
     sample = breeze.read()
     assert sample.seq == 0 and np.all(sample.channels == 0.0)
-    assert before <= sample.t <= before + 0.05
+    assert sample.t == before  # configure takes no time on the simulated clock
 
 
 def test_ids_when_configured_replace_the_strings(
@@ -311,6 +312,7 @@ PIPELINE = """
 rate = 100.0
 max_command_age = 0.05
 status = false
+clock = "simulated"
 
 [sim.world]
 arm = "generic-6dof"
@@ -342,10 +344,10 @@ def test_a_stalled_breeze_stops_the_arm(tmp_path: Path) -> None:
     stalled: list[float] = []
 
     def on_tick(frame: Any, sent: Any) -> None:
-        ticks.append((time.monotonic(), frame.tick, sent))
+        ticks.append((clock.now(), frame.tick, sent))
         if frame.tick == 30:
             runner.sim_context.get("breeze").stall(0.3)  # type: ignore[attr-defined]
-            stalled.append(time.monotonic())
+            stalled.append(clock.now())
 
     runner.on_tick = on_tick
     result = runner.run()
