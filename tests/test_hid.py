@@ -1,22 +1,22 @@
 """HID access: the in-process bus, device matching, probing, and hidapi's error mapping.
 
 There is no /dev/hidraw here, so the hidapi backend runs against a fake `hid` module
-that behaves as hidapi does (bytes paths, dict enumeration, OSError on failure).
+that behaves as hidapi does (bytes paths, dict enumeration, OSError on failure). The
+bus's waits follow `assistio.clock`, so its timeouts are checked on the simulated clock.
 """
 
 from __future__ import annotations
 
 import errno
 import sys
-import threading
-import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from types import ModuleType
 from typing import Any
 
 import pytest
 
-from assistio import cli, hid
+from assistio import cli, clock, hid
+from assistio.clock import SimulatedClock
 from assistio.errors import DeviceNotFoundError
 
 BREEZE = hid.HidDeviceInfo(
@@ -52,25 +52,43 @@ def test_reports_reach_every_open_handle_in_order(plugged: hid.VirtualHidDevice)
     b.close()
 
 
-def test_a_read_times_out_empty_and_wakes_for_a_report(plugged: hid.VirtualHidDevice) -> None:
+def after(seconds: float, action: Callable[..., object], *args: object) -> clock.Thread:
+    """Call `action(*args)` `seconds` from now on the clock, from a thread of its own."""
+
+    def run() -> None:
+        clock.sleep(seconds)
+        action(*args)
+
+    thread = clock.Thread(target=run, name="after", daemon=True)
+    thread.start()
+    return thread
+
+
+def test_a_read_times_out_empty_and_wakes_for_a_report(
+    plugged: hid.VirtualHidDevice, simulated_clock: SimulatedClock
+) -> None:
     handle = hid.virtual_bus().open(BREEZE.path)
-    start = time.monotonic()
+    start = clock.now()
     assert handle.read(64, 30) == b""
-    assert 0.025 <= time.monotonic() - start < 0.5
-    threading.Timer(0.02, plugged.send, (b"\x00\x05\x05",)).start()
+    assert clock.now() - start == pytest.approx(0.03, abs=1e-12)
+    sender = after(0.02, plugged.send, b"\x00\x05\x05")
     assert handle.read(64, 2000) == b"\x00\x05\x05"
+    assert clock.now() - start == pytest.approx(0.05, abs=1e-12)  # woken by the report
+    sender.join()
     handle.close()
 
 
 def test_unplug_fails_blocked_reads_at_once_and_new_opens(
-    plugged: hid.VirtualHidDevice,
+    plugged: hid.VirtualHidDevice, simulated_clock: SimulatedClock
 ) -> None:
     handle = hid.virtual_bus().open(BREEZE.path)
-    threading.Timer(0.02, plugged.unplug).start()
-    start = time.monotonic()
+    unplugger = after(0.02, plugged.unplug)
+    start = clock.now()
     with pytest.raises(OSError) as raised:
         handle.read(64, 2000)
-    assert time.monotonic() - start < 0.2 and raised.value.errno == errno.ENODEV
+    assert clock.now() - start == pytest.approx(0.02, abs=1e-12)  # not the read's 2 s
+    assert raised.value.errno == errno.ENODEV
+    unplugger.join()
     assert BREEZE not in hid.virtual_bus().enumerate()
     with pytest.raises(DeviceNotFoundError, match="not plugged in"):
         hid.virtual_bus().open(BREEZE.path)
