@@ -440,6 +440,7 @@ def step_cost(flt: PotentialFieldSafety, n: int = 600) -> float:
     return float(np.median(times))
 
 
+@pytest.mark.realtime  # a wall-time figure; benchmarks/potential_field_step.py reports it
 def test_one_step_is_cheap_enough_for_120_hz(tmp_path: Path) -> None:
     hand = ["tool0", "wrist_3_link", "wrist_2_link"]
     adl = make(tmp_path, *adl_scene(), frames=hand)
