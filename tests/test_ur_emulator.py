@@ -494,12 +494,18 @@ def test_workspace_protective_stop_and_unlock() -> None:
         assert got["safety_status"] == 3 and got["runtime_state"] == 4
         assert eventually(lambda: not any(c.package()["actual_qd"]))
         z = KinematicModel.from_device("ur5e").forward(emu.world.state().q).translation[2]
-        assert 0.48 < z <= 0.5
+        # Stopped at the boundary; a controller starved of its cycles overshoots by at most
+        # what the world moves before its last command expires (0.1 m/s for 50 ms).
+        assert 0.48 < z <= 0.5 + 0.1 * 0.05
         assert d("safetystatus") == "Safetystatus: PROTECTIVE_STOP"
         assert d("play") == "Failed to execute: Play"
         assert d("unlock protective stop") == "Protective stop releasing"
         assert d("safetystatus") == "Safetystatus: NORMAL"
         cmd.command("speedl", [0.0, 0.0, -0.1, 0.0, 0.0, 0.0])  # back inside is allowed
+        # Played on the old command (up), the program would stop again at once: wait for
+        # the controller to have the new one, which the commander sends every 4 ms.
+        z_speed = PROTOCOL["value_registers"][2]
+        assert eventually(lambda: emu.controller.registers.input_double[z_speed] == -0.1)
         assert d("play") == "Starting program"
         assert eventually(lambda: emu.world.state().dq.any())
         assert emu.controller.safety_mode == 1
@@ -511,19 +517,28 @@ def test_workspace_protective_stop_and_unlock() -> None:
 
 
 def test_joint_limit_protective_stop_and_unlock_delay() -> None:
-    q0 = [2 * math.pi - 0.01, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0]
+    limit = 2 * math.pi  # shoulder_pan_joint's upper limit
+    q0 = [limit - 0.01, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0]
     # The limit is what is tested, not the watchdog: a commander thread starved for
     # 70 ms on a loaded machine must not halt the arm short of it (failed once in CI).
-    emu = make(q0=q0, unlock_delay=5.0, watchdog_timeout=1.0)
+    # The unlock delay is short enough to wait out, long enough that the first unlock
+    # below comes within it even on a loaded machine.
+    emu = make(q0=q0, unlock_delay=1.0, watchdog_timeout=1.0)
     try:
         send_script(emu)
         cmd = Commander(emu.rtde_port)
         cmd.command("speedj", [0.5, 0.0, 0.0, 0.0, 0.0, 0.0])
         assert eventually(lambda: emu.controller.safety_mode == 3, timeout=10.0)
         assert "protective stop: joint position limit: shoulder_pan_joint" in emu.controller.events
-        assert emu.world.state().q[0] < 2 * math.pi
+        assert eventually(lambda: not emu.world.state().dq.any())
+        # At the limit, never past it: the controller stops 2 cycles (2 mrad) ahead of it;
+        # one starved of its cycles lets the world run on to the limit, where it clamps.
+        assert limit - 0.005 < emu.world.state().q[0] <= limit
         d = Dashboard(emu.dashboard_port)
         assert d("unlock protective stop").startswith("Cannot unlock protective stop until 5s")
+        assert emu.controller.safety_mode == 3  # refused: still stopped
+        assert eventually(lambda: d("unlock protective stop") == "Protective stop releasing")
+        assert d("safetystatus") == "Safetystatus: NORMAL"
         d.close()
         cmd.close()
     finally:
