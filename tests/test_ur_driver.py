@@ -4,9 +4,10 @@ The emulator (sims/src/assistio_sims/ur) and the driver (plugins/assistio-ur) sh
 code: they agree through RTDE, the dashboard and script ports, and devices/ur5e only.
 
 Both run on real sockets and the real clock. CI checks what they do (the stream is
-whole and in order, commands reach the state, the watchdog stops the arm); the
-figures (500 Hz for 30 s, 4 ms latency, 100 ms stop) are `realtime` tests, and
-benchmarks/ur_rtde.py reports them against the emulator's own cycle.
+whole and in order, commands reach the state, the watchdog stops the arm, speedl
+keeps to its line); the figures (500 Hz for 30 s, 4 ms latency, 100 ms stop, speedl
+within 1 % of its speed) are `realtime` tests, and benchmarks/ur_rtde.py reports the
+first three against the emulator's own cycle.
 """
 
 from __future__ import annotations
@@ -135,7 +136,9 @@ def test_command_to_state_latency_median_is_at_most_4_ms(arm: UR5e) -> None:
     assert median <= 0.004
 
 
-def test_speedl_tracks_the_commanded_line_within_1_mm(arm: UR5e) -> None:
+def _speedl_along_x(arm: UR5e) -> tuple[float, float, float]:
+    """speedl at 0.1 m/s along x for 1.5 s: the largest cross-track error (m), the
+    steady speed along the line (m/s) and the largest tool rotation (rad)."""
     arm.activate()
     direction = np.array([1.0, 0.0, 0.0])
     start = arm.next_state()
@@ -156,9 +159,21 @@ def test_speedl_tracks_the_commanded_line_within_1_mm(arm: UR5e) -> None:
         f"\nspeedl 0.1 m/s: cross-track error max {cross.max() * 1e3:.3f} mm, "
         f"speed {speed:.4f} m/s, travelled {along[-1] * 1e3:.1f} mm, rotation {rotation:.2e} rad"
     )
-    assert cross.max() < 1e-3
+    return float(cross.max()), float(speed), float(rotation)
+
+
+def test_speedl_tracks_the_commanded_line_within_1_mm(arm: UR5e) -> None:
+    cross, speed, rotation = _speedl_along_x(arm)
+    assert cross < 1e-3 and rotation < 1e-3  # the path: the host's load cannot bend it
+    # Forward along the line; how fast in wall time is a figure (realtime test below):
+    # a world thread starved for more than 50 ms skips those steps, and the arm lags.
+    assert speed > 0.0
+
+
+@pytest.mark.realtime
+def test_speedl_moves_at_the_commanded_speed_within_1_percent(arm: UR5e) -> None:
+    _, speed, _ = _speedl_along_x(arm)
     assert speed == pytest.approx(0.1, rel=0.01)
-    assert rotation < 1e-3
 
 
 _CHILD = """
