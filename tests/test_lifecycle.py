@@ -4,12 +4,13 @@ its emulator is the contract suite's (tests/contract)."""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
 
+from assistio import clock
+from assistio.clock import SimulatedClock
 from assistio.errors import (
     ConfigurationError,
     DeviceFault,
@@ -281,11 +282,11 @@ def test_a_failing_stop_on_entering_error_keeps_the_first_error() -> None:
     ]
 
 
-# -- an arm in a simulated world -------------------------------------------------------------
+# -- an arm in a simulated world, on the simulated clock -------------------------------------
 
 
 @pytest.fixture
-def context() -> Iterator[SimContext]:
+def context(simulated_clock: SimulatedClock) -> Iterator[SimContext]:
     with world_sim() as sim:
         yield sim.context
 
@@ -293,8 +294,6 @@ def context() -> Iterator[SimContext]:
 @pytest.fixture
 def arm(context: SimContext) -> Iterator[IdealArm]:
     device = IdealArm(IdealArmConfig(), name="arm", sim=context)
-    # Generous, so a loaded machine never lets the world expire a command mid-test.
-    device.command_timeout = 2.0
     try:
         yield device
     finally:
@@ -302,11 +301,11 @@ def arm(context: SimContext) -> Iterator[IdealArm]:
 
 
 def _velocity(*values: float) -> ArmCommand:
-    return ArmCommand(joint=JointCommand(time.monotonic(), np.array(values)))
+    return ArmCommand(joint=JointCommand(clock.now(), np.array(values)))
 
 
 def _settled(arm: IdealArm, wait: float = 0.03) -> ArmState:
-    time.sleep(wait)
+    clock.sleep(wait)
     return arm.read()
 
 
@@ -316,12 +315,12 @@ def test_stop_command_and_close_stop_the_world(arm: IdealArm, context: SimContex
     arm.activate()
     arm.write(
         ArmCommand(
-            joint=JointCommand(time.monotonic(), np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.4])),
-            gripper=GripperCommand(time.monotonic(), -0.5),
+            joint=JointCommand(clock.now(), np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.4])),
+            gripper=GripperCommand(clock.now(), -0.5),
         )
     )
     _settled(arm)
-    sent = arm.write(ArmCommand.stop_now(time.monotonic(), 6, "test"))
+    sent = arm.write(ArmCommand.stop_now(clock.now(), 6, "test"))
     assert sent.stop
     assert sent.reasons == ["test"]
     assert sent.joint is not None
@@ -334,5 +333,5 @@ def test_stop_command_and_close_stop_the_world(arm: IdealArm, context: SimContex
     arm.write(_velocity(0, 0, 0, 0, 0, -0.4))
     arm.close()
     assert arm.state is State.CLOSED
-    time.sleep(0.03)
+    clock.sleep(0.03)
     np.testing.assert_array_equal(world.state().dq, np.zeros(6))
