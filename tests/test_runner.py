@@ -78,7 +78,8 @@ def test_nan_from_a_filter_stops_the_arm_in_the_same_tick(tmp_path: Path) -> Non
         '[[filters]]\nplugin = "fixtures.runner_stages:NaNTwist"\nname = "nan-maker"\n'
         "start = 30\nticks = 5\n",
     )
-    runner = Runner(cfg, duration=0.6, record=tmp_path / "run.mcap")
+    # Virtual time: no late tick can make a stale-sample stop next to the NaN's.
+    runner = Runner(on_the_simulated_clock(cfg), duration=0.6, record=tmp_path / "run.mcap")
     ticks, _ = record_ticks(runner)
     result = runner.run()
     assert result.exit_code == EXIT_OK
