@@ -175,17 +175,18 @@ def wait_for(condition: Any, timeout: float = 2.0) -> float:
 
 
 @pytest.fixture
-def emulator(request: pytest.FixtureRequest) -> Iterator[KinovaEmulator]:
+def emulator(
+    request: pytest.FixtureRequest, simulated_clock: SimulatedClock
+) -> Iterator[KinovaEmulator]:
     """The emulator in its own world, on a simulated clock that the test body shares;
     indirect parametrisation overrides settings."""
     settings = {"home_deg": HOME, **getattr(request, "param", {})}
-    with clock.use(SimulatedClock()):
-        emu = KinovaEmulator(KinovaEmulatorConfig(**settings), SimContext(), "jaco")
-        emu.start()
-        try:
-            yield emu
-        finally:
-            emu.stop()
+    emu = KinovaEmulator(KinovaEmulatorConfig(**settings), SimContext(), "jaco")
+    emu.start()
+    try:
+        yield emu
+    finally:
+        emu.stop()
     emu.check()
 
 

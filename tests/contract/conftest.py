@@ -8,13 +8,10 @@ on the host's clock. Either way the tests wait and stamp only through `assistio.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from contextlib import ExitStack
 
 import pytest
 
-from assistio import clock
 from assistio.arm import Arm
-from assistio.clock import SimulatedClock
 from assistio.interface import Interface
 from contract.pairs import ARM_PAIRS, INTERFACE_PAIRS, ArmPair, InterfacePair
 
@@ -23,17 +20,17 @@ ARM_NAME = "arm-under-test"
 INTERFACE_NAME = "interface-under-test"
 
 
-def _on_its_clock(stack: ExitStack, simulated: bool) -> None:
+def _on_its_clock(request: pytest.FixtureRequest, simulated: bool) -> None:
+    """A simulated pair runs inside the `simulated_clock` fixture (tests/conftest.py)."""
     if simulated:
-        stack.enter_context(clock.use(SimulatedClock()))
+        request.getfixturevalue("simulated_clock")
 
 
 @pytest.fixture(params=ARM_PAIRS, ids=[p.id for p in ARM_PAIRS])
 def arm_pair(request: pytest.FixtureRequest) -> Iterator[ArmPair]:
     pair: ArmPair = request.param()
-    with ExitStack() as stack:
-        _on_its_clock(stack, pair.simulated)
-        stack.enter_context(pair.running())
+    _on_its_clock(request, pair.simulated)
+    with pair.running():
         yield pair
 
 
@@ -49,9 +46,8 @@ def arm(arm_pair: ArmPair) -> Iterator[Arm]:
 @pytest.fixture(params=INTERFACE_PAIRS, ids=[p.id for p in INTERFACE_PAIRS])
 def interface_pair(request: pytest.FixtureRequest) -> Iterator[InterfacePair]:
     pair: InterfacePair = request.param()
-    with ExitStack() as stack:
-        _on_its_clock(stack, pair.simulated)
-        stack.enter_context(pair.running())
+    _on_its_clock(request, pair.simulated)
+    with pair.running():
         yield pair
 
 
