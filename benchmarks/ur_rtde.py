@@ -1,5 +1,5 @@
-"""The ur5e driver over loopback RTDE: stream, command latency and watchdog stop, in
-controller cycles.
+"""The ur5e driver over loopback RTDE: stream, speedl speed, command latency and watchdog
+stop, in controller cycles.
 
 The driver (plugins/assistio-ur) and the UR controller emulator (sims) run as in
 tests/test_ur_driver.py, on real sockets and the real clock. **Anchor:** the emulator's
@@ -10,6 +10,9 @@ the stream phase (2 ms when the host keeps up), so each figure is also given in 
   `--duration` s. Ratio = packages the driver received / controller cycles in the same
   interval (target 1.000, with no timestamp gap); the rate in Hz (target 500 Hz +-1 %,
   the realtime test `test_a_500_hz_stream_for_30_s_misses_no_package`).
+- **speedl:** 0.1 m/s along x for 1.5 s; the steady speed is a line fitted to the
+  tool's x against the states' times after the first 0.5 s. Ratio = speed / 0.1 m/s
+  (target 1 +-1 %: `test_speedl_moves_at_the_commanded_speed_within_1_percent`).
 - **Latency:** `--steps` steps of joint speed, each written at a random phase of the
   cycle, until `actual_qd` shows it. Median and p95 (target median <= 4 ms, about two
   cycles: `test_command_to_state_latency_median_is_at_most_4_ms`).
@@ -31,12 +34,13 @@ import time
 
 import numpy as np
 
-from assistio.messages import ArmCommand, JointCommand
+from assistio.messages import ArmCommand, JointCommand, Twist
 from assistio.sim import SimContext
 from assistio_sims.ur import UR5eEmulator, UR5eEmulatorConfig
 from assistio_ur.driver import UR5e, UR5eConfig
 
 TARGET_HZ, TARGET_REL = 500.0, 0.01
+SPEEDL_MPS = 0.1
 TARGET_LATENCY_S = 0.004
 TARGET_STOP_S = 0.1
 
@@ -57,6 +61,19 @@ def stream(arm: UR5e, emulator: UR5eEmulator, seconds: float) -> tuple[int, int,
     elapsed = time.monotonic() - start
     after = arm.stream_stats
     return after.packages - packages, emulator.cycles - cycles, after.gaps - gaps, elapsed
+
+
+def speedl_speed(arm: UR5e) -> float:
+    """The tool's steady speed (m/s) along x while speedl commands SPEEDL_MPS along x."""
+    start = arm.next_state()
+    samples = []
+    while (state := arm.next_state()).t - start.t < 1.5:
+        twist = np.array([SPEEDL_MPS, 0.0, 0.0, 0.0, 0.0, 0.0])
+        arm.write(ArmCommand(twist=Twist(time.monotonic(), twist)))
+        samples.append((state.t, state.tcp_pose[0]))
+    t, x = np.array(samples).T
+    steady = t > t[0] + 0.5
+    return float(np.polyfit(t[steady], x[steady], 1)[0])
 
 
 def latencies(arm: UR5e, steps: int) -> list[float]:
@@ -110,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         with UR5e(UR5eConfig(sim="ur"), sim=context) as arm:
             arm.activate()
             packages, cycles, gaps, elapsed = stream(arm, emulator, args.duration)
+            speed = speedl_speed(arm)
             lat = latencies(arm, args.steps)
             stop = watchdog_stops(arm, args.stops)
     finally:
@@ -125,6 +143,11 @@ def main(argv: list[str] | None = None) -> int:
         f"stream:   {packages} packages / {cycles} cycles = {packages / cycles:.4f}, "
         f"{gaps} timestamp gaps, {rate:.1f} Hz; target {TARGET_HZ:.0f} Hz "
         f"+-{TARGET_REL:.0%}, no gap -> {'MET' if rate_ok else 'NOT MET'}"
+    )
+    speed_ok = abs(speed / SPEEDL_MPS - 1.0) <= TARGET_REL
+    print(
+        f"speedl:   {speed:.4f} m/s for {SPEEDL_MPS} = {speed / SPEEDL_MPS:.4f}; target 1 "
+        f"+-{TARGET_REL:.0%} -> {'MET' if speed_ok else 'NOT MET'}"
     )
     median, p95 = statistics.median(lat), float(np.percentile(lat, 95))
     latency_ok = median <= TARGET_LATENCY_S

@@ -6,8 +6,8 @@ code: they agree through RTDE, the dashboard and script ports, and devices/ur5e 
 Both run on real sockets and the real clock. CI checks what they do (the stream is
 whole and in order, commands reach the state, the watchdog stops the arm, speedl
 keeps to its line); the figures (500 Hz for 30 s, 4 ms latency, 100 ms stop, speedl
-within 1 % of its speed) are `realtime` tests, and benchmarks/ur_rtde.py reports the
-first three against the emulator's own cycle.
+within 1 % of its speed) are `realtime` tests, and benchmarks/ur_rtde.py reports them
+against the emulator's own cycle.
 """
 
 from __future__ import annotations
