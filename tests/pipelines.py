@@ -12,6 +12,7 @@ BASE = """
 rate = {rate}
 max_command_age = {max_age}
 status = false
+clock = "{clock}"
 
 [sim.world]
 arm = "generic-6dof"
@@ -44,9 +45,10 @@ def pipeline(
     interface: str = "scripted",
     arm: str = "ideal-arm",
     extra: str = "",
+    clock: str = "real",
 ) -> PipelineConfig:
     text = BASE.format(
-        rate=rate, max_age=max_age, filters=filters, interface=interface, arm=arm
+        rate=rate, max_age=max_age, filters=filters, interface=interface, arm=arm, clock=clock
     ) + extra
     path = tmp_path / "pipeline.toml"
     path.write_text(text)

@@ -31,7 +31,7 @@ def _filter(name: str, **options: object) -> str:
 
 def test_filters_see_read_only_views_and_no_simulator(tmp_path: Path) -> None:
     ContextProbe.seen.clear()
-    cfg = pipeline(tmp_path, _filter("ContextProbe"))
+    cfg = pipeline(tmp_path, _filter("ContextProbe"), clock="simulated")
     states: list[object] = []
     runner = Runner(cfg, duration=0.05)
     runner.on_tick = lambda frame, sent: states.append(ContextProbe.seen[0].arm.state)
@@ -79,7 +79,8 @@ def test_an_undeclared_write_stops_the_run_on_the_first_tick(tmp_path: Path) -> 
 
 
 def test_a_wall_clock_stamped_command_never_moves_the_arm(tmp_path: Path) -> None:
-    runner = Runner(pipeline(tmp_path, _filter("WallClockTwist")), duration=0.3)
+    cfg = pipeline(tmp_path, _filter("WallClockTwist"), clock="simulated")
+    runner = Runner(cfg, duration=0.3)
     frames: list[tuple[Frame, ArmCommand]] = []
     runner.on_tick = lambda frame, command: frames.append((frame, command))
     result = runner.run()

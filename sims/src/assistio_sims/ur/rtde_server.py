@@ -275,11 +275,14 @@ class RtdeServer:
         if kind == PacketType.SETUP_INPUTS:
             return packet(kind, self._setup_inputs(client, payload))
         if kind in (PacketType.START, PacketType.PAUSE):
-            client.started = kind == PacketType.START
+            # The reply goes out before the state changes: once started, the control cycle
+            # may send a data package at any moment, and it must follow the reply.
+            client.send(packet(kind, b"\x01"), time.monotonic())
             out = client.output
             if out is not None:  # the first package goes out on the next cycle
                 out.phase = 1.0 - out.frequency / self.cycle_hz
-            return packet(kind, b"\x01")
+            client.started = kind == PacketType.START
+            return None
         if kind == PacketType.DATA_PACKAGE:
             self._data_package(client, payload)
         elif kind == PacketType.TEXT_MESSAGE:
