@@ -39,7 +39,7 @@ DESCRIPTION_FILE = "device.toml"
 class _Strict(BaseModel):
     """Fixed tables reject unknown keys so a typo never silently falls back to a default."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class DeviceInfo(_Strict):

@@ -10,7 +10,7 @@ from pydantic import BaseModel, ConfigDict
 class PluginConfig(BaseModel):
     """Base of each plugin's options table; unknown keys and wrong types are errors."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Plugin:
