@@ -1,12 +1,15 @@
 """`assistio-sims`: command-line tools of the simulators.
 
 Each subcommand is one `add_*` function that registers its parser and sets
-`run`; add new ones to `SUBCOMMANDS`.
+`run`; add new ones to `SUBCOMMANDS`. A subcommand stopped by SIGINT / SIGTERM raises
+`assistio.study.Stopped` once its workers are gone; it ends with one line and 130 / 143,
+as `assistio run` does.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
@@ -182,8 +185,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from assistio.study import Stopped
+
     args = build_parser().parse_args(argv)
-    result: int = args.run(args)
+    try:
+        result: int = args.run(args)
+    except Stopped as stop:
+        print(f"assistio-sims: stopped: {stop.reason}", file=sys.stderr)
+        return stop.exit_code
     return result
 
 

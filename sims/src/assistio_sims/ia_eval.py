@@ -12,27 +12,29 @@ With `protocol="paper"` the models are trained and Table II is scored as the pap
 the same models are also run fed their own commands, so the report shows both: the
 paper's numbers, and what its model would do as deployed.
 
-People are independent, so `jobs` > 1 trains several at once. Each trains on one thread,
-the default model's setting (`TrainingConfig.threads`: more threads only spin against
-each other on a busy machine).
+People are independent, so `jobs` > 1 trains several at once, each in a worker of
+`studies.pool`. Each trains on one thread, the default model's setting
+(`TrainingConfig.threads`: more threads only spin against each other on a busy machine).
+SIGINT or SIGTERM stops every worker; the table of the people who finished is printed and
+`Stopped` raised (`assistio-sims` then exits 130 / 143 with one line).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import nullcontext
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from assistio.collection import TaskSettings
+from assistio.study import Stopped, stop_on_signals
 from assistio.usermodel.dataset import build_windows
 from assistio.usermodel.evaluation import Evaluation, evaluate, plot
 from assistio_sims.operators.collection_user import simulated_session
+from assistio_sims.studies import pool
 
 SEVERITIES = ("mild", "moderate", "severe")
 #: How models are trained and scored: ours (fed back, as deployed) or the paper's.
@@ -82,6 +84,40 @@ def evaluate_person(severity: str, seed: int, settings: TaskSettings,
         return PersonResult(severity, seed, deployed, result.epochs, result.seconds)
     evaluation = evaluate(user_model, windows, previous=windows.previous)
     return PersonResult(severity, seed, evaluation, result.epochs, result.seconds, deployed)
+
+
+#: One person's `evaluate_person` arguments, as a worker is handed them.
+Job = tuple[str, int, TaskSettings, dict[str, float | int], str]
+
+
+def _evaluate_job(job: Job) -> PersonResult:
+    return evaluate_person(*job)
+
+
+def _evaluate_all(jobs: Sequence[Job], workers: int) -> list[PersonResult]:
+    """Every person, in the jobs' order, each reported as they finish; with `workers` > 1
+    that many at once, in workers. Stopped by a signal: the table of those who finished,
+    then `Stopped` saying how many."""
+    done: dict[int, PersonResult] = {}
+
+    def finished(index: int, result: PersonResult) -> None:
+        done[index] = result
+        e = result.evaluation
+        print(f"  {result.severity} seed {result.seed}: std {100 * e.standard:.1f} %, "
+              f"IA {100 * e.interface_aware:.1f} %, trained in {result.train_seconds:.0f} s",
+              flush=True)  # fmt: skip
+
+    try:
+        with stop_on_signals():  # the pool's own handlers take over while it runs
+            if workers > 1:
+                return pool.run_all(_evaluate_job, jobs, workers, on_result=finished)
+            for index, job in enumerate(jobs):
+                finished(index, _evaluate_job(job))
+            return [done[i] for i in range(len(jobs))]
+    except Stopped as stop:
+        partial = [done[i] for i in sorted(done)]
+        print(format_report(partial) if partial else "no user finished", flush=True)
+        raise Stopped(stop.signum, f"{len(partial)} of {len(jobs)} users finished") from None
 
 
 def _check_protocol(protocol: str) -> None:
@@ -188,22 +224,7 @@ def main(severities: Sequence[str] = SEVERITIES, seeds: int | Sequence[int] = 5,
           f"train on session 0, test on session 1{' (quick mode)' if quick else ''}"
           f"{', the paper protocol' if protocol == 'paper' else ''}",
           flush=True)  # fmt: skip
-    with ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else nullcontext() as pool:
-        if pool is None:
-            done: Iterable[PersonResult] = (evaluate_person(s, seed, settings, model, protocol)
-                                            for s, seed in people)  # fmt: skip
-        else:
-            futures = [pool.submit(evaluate_person, s, seed, settings, model, protocol)
-                       for s, seed in people]  # fmt: skip
-            done = (f.result() for f in as_completed(futures))
-        results = []
-        for result in done:
-            results.append(result)
-            e = result.evaluation
-            print(f"  {result.severity} seed {result.seed}: std {100 * e.standard:.1f} %, "
-                  f"IA {100 * e.interface_aware:.1f} %, trained in {result.train_seconds:.0f} s",
-                  flush=True)  # fmt: skip
-    results.sort(key=lambda r: people.index((r.severity, r.seed)))  # as they were asked for
+    results = _evaluate_all([(*person, settings, model, protocol) for person in people], jobs)
     print(format_report(results))
     print(f"total {time.perf_counter() - started:.0f} s")
     if plot_path is not None:
