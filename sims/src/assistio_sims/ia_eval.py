@@ -87,14 +87,14 @@ def evaluate_person(severity: str, seed: int, settings: TaskSettings,
 
 
 #: One person's `evaluate_person` arguments, as a worker is handed them.
-Job = tuple[str, int, TaskSettings, dict[str, float | int], str]
+_Job = tuple[str, int, TaskSettings, dict[str, float | int], str]
 
 
-def _evaluate_job(job: Job) -> PersonResult:
+def _evaluate_job(job: _Job) -> PersonResult:
     return evaluate_person(*job)
 
 
-def _evaluate_all(jobs: Sequence[Job], workers: int) -> list[PersonResult]:
+def _evaluate_all(jobs: Sequence[_Job], workers: int) -> list[PersonResult]:
     """Every person, in the jobs' order, each reported as they finish; with `workers` > 1
     that many at once, in workers. Stopped by a signal: the table of those who finished,
     then `Stopped` saying how many."""

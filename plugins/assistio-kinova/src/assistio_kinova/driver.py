@@ -13,7 +13,7 @@ from __future__ import annotations
 import contextlib
 import os
 from dataclasses import dataclass, replace
-from typing import Annotated, Any, Self
+from typing import Annotated, Any, Protocol, Self, runtime_checkable
 
 import numpy as np
 from pydantic import Field, PositiveFloat, model_validator
@@ -38,7 +38,7 @@ from assistio_kinova.stream import (
 )
 from assistio_kinova.units import FingerScale, degrees, radians, values
 
-__all__ = ["ENV_VAR", "Jaco", "JacoConfig", "JacoState"]
+__all__ = ["ENV_VAR", "Jaco", "JacoConfig", "JacoEmulator", "JacoState"]
 
 #: Path of the SDK library when the configuration names none.
 ENV_VAR = "ASSISTIO_KINOVA_SDK"
@@ -55,6 +55,15 @@ _INSTALL_HINT = (
     f'library = "/path/to/{sdk.DEFAULT_LIBRARY}" or the {ENV_VAR} environment variable, '
     "or add the SDK's lib folder to LD_LIBRARY_PATH"
 )
+
+
+@runtime_checkable
+class JacoEmulator(Protocol):
+    """All the driver needs of the `[sim.NAME]` its `sim` names: the SDK-compatible
+    library to load. Nothing else: driver and emulator meet only at the SDK's C API."""
+
+    @property
+    def library_path(self) -> str | os.PathLike[str]: ...
 
 
 class JacoConfig(PluginConfig):
@@ -352,16 +361,13 @@ class Jaco(Arm):
             return str(self._emulator(cfg.sim).library_path)
         return os.environ.get(ENV_VAR) or sdk.DEFAULT_LIBRARY
 
-    def _emulator(self, name: str) -> Any:
+    def _emulator(self, name: str) -> JacoEmulator:
         if self.sim is None:
             raise DeviceNotFoundError(f"{self.name}: sim = {name!r}, but no simulators run")
-        try:
-            emulator = self.sim.get(name)
-        except LookupError as exc:
-            raise DeviceNotFoundError(f"{self.name}: {exc}; add a [sim.{name}] table") from None
-        if not hasattr(emulator, "library_path"):
-            raise ConfigurationError(f"{self.name}: [sim.{name}] is not a Jaco emulator")
-        return emulator
+        return self.sim.require(  # type: ignore[type-abstract]
+            name, JacoEmulator, wanted_by=f"{self.name} sim",
+            what="a Jaco emulator (it has no library_path)",
+        )  # fmt: skip
 
     def _load(self, path: str) -> Any:
         self.library_path = path

@@ -17,7 +17,7 @@ import socket
 import threading
 import time
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Protocol, runtime_checkable
 
 import numpy as np
 from pydantic import Field
@@ -39,7 +39,7 @@ from assistio_ur.faults import RobotMode, RuntimeState, SafetyMode, mode_name, s
 from assistio_ur.rtde import ControllerVersion, Recipe, TextMessage
 from assistio_ur.script import ScriptProtocol, control_script
 
-__all__ = ["UR5e", "UR5eConfig", "URState"]
+__all__ = ["UR5e", "UR5eConfig", "URControllerEmulator", "URState"]
 
 Port = Annotated[int, Field(ge=0, le=0xFFFF)]
 PORT_KEYS = ("rtde_port", "dashboard_port", "script_port")
@@ -58,6 +58,16 @@ OUTPUTS = (
     "speed_scaling",
 )
 _MIN_CONTROLLER_MAJOR = 5  # e-Series; CB3 (3.x) streams at 125 Hz at most
+
+
+@runtime_checkable
+class URControllerEmulator(Protocol):
+    """All the driver needs of the `[sim.NAME]` its `sim` names: the ports it listens on
+    (`PORT_KEYS`), once started. Nothing else: driver and emulator meet only on the wire."""
+
+    rtde_port: int
+    dashboard_port: int
+    script_port: int
 
 
 class UR5eConfig(PluginConfig):
@@ -308,13 +318,11 @@ class UR5e(Arm):
             port = getattr(cfg, key)
             if port or (port is None and cfg.sim is None):
                 ports[key] = port or int(protocol[key])
-                continue
-            emulator = self._emulator()
-            ports[key] = int(getattr(emulator, key))
-            self.host = str(getattr(emulator, "host", self.host))
+            else:
+                ports[key] = int(getattr(self._emulator(), key))
         return ports
 
-    def _emulator(self) -> object:
+    def _emulator(self) -> URControllerEmulator:
         name = self.settings.sim
         if name is None:
             raise ConfigurationError(
@@ -322,13 +330,10 @@ class UR5e(Arm):
             )
         if self.sim is None:
             raise DeviceNotFoundError(f"{self.name}: sim = {name!r}, but no simulators run")
-        try:
-            emulator = self.sim.get(name)
-        except LookupError as exc:
-            raise DeviceNotFoundError(f"{self.name}: {exc}; add a [sim.{name}] table") from None
-        if not all(hasattr(emulator, key) for key in PORT_KEYS):
-            raise ConfigurationError(f"{self.name}: [sim.{name}] is not a UR controller emulator")
-        return emulator
+        return self.sim.require(  # type: ignore[type-abstract]
+            name, URControllerEmulator, wanted_by=f"{self.name} sim",
+            what="a UR controller emulator (it has no rtde_port, dashboard_port, script_port)",
+        )  # fmt: skip
 
     def _check_robot(self, dashboard: Dashboard) -> None:
         """Remote control, powered and running, and no safety stop, before any program."""
