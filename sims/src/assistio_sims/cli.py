@@ -1,9 +1,9 @@
 """`assistio-sims`: command-line tools of the simulators.
 
 Each subcommand is one `add_*` function that registers its parser and sets
-`run`; add new ones to `SUBCOMMANDS`. A subcommand stopped by SIGINT / SIGTERM raises
-`assistio.study.Stopped` once its workers are gone; it ends with one line and 130 / 143,
-as `assistio run` does.
+`run`; add new ones to `SUBCOMMANDS`. A subcommand that raises `assistio.study.Stopped`
+(ia-eval, on SIGINT / SIGTERM, once its workers are gone) ends with one line and
+130 / 143, as `assistio run` of a study does.
 """
 
 from __future__ import annotations
