@@ -28,7 +28,6 @@ IA_EVAL = [sys.executable, "-m", "assistio_sims.cli", "ia-eval", "--quick", "--s
 USER_LINE = re.compile(r"^  mild seed (\d): std [0-9.]+ %, IA [0-9.]+ %, trained in \d+ s$")
 
 
-
 @pytest.mark.slow
 @needs_proc
 def test_sigterm_stops_every_worker_and_prints_the_users_that_finished() -> None:
