@@ -7,7 +7,6 @@ line or configuration, 1 for a run that failed, 130/143 for SIGINT/SIGTERM.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 import tomllib
@@ -17,11 +16,12 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from assistio import __version__, config, devices, hid, logs, registry, study
+from assistio import __version__, config, devices, hid, logs, registry, signals, study
 from assistio.errors import AssistioError, ConfigurationError, DeviceNotFoundError
 from assistio.pipeline import check_chain
 from assistio.plugin import PluginConfig
-from assistio.runner import EXIT_ERROR, EXIT_SIGINT, EXIT_SIGTERM, Runner
+from assistio.runner import EXIT_ERROR, Runner
+from assistio.signals import EXIT_SIGINT
 from assistio.sim import SimContext, Simulator
 from assistio.status import StatusLine
 from assistio.usermodel.hyperparameters import TrainingConfig
@@ -169,29 +169,25 @@ def cmd_sim(args: argparse.Namespace) -> int:
     received: list[int] = []
     stop = threading.Event()
 
-    def handler(signum: int, _frame: object) -> None:
+    def handler(signum: int) -> None:
         received.append(signum)
         stop.set()
 
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        sim.start()
-        context.add(sim.name, sim)
-        print(f"{sim.describe()} (Ctrl-C to stop)", flush=True)
-        deadline = args.duration
-        waited = 0.0
-        while not stop.wait(0.05):
-            sim.check()
-            waited += 0.05
-            if deadline is not None and waited >= deadline:
-                break
-    finally:
-        sim.stop()
-        for s, h in previous.items():
-            signal.signal(s, h)
-    if received:
-        return EXIT_SIGTERM if received[0] == signal.SIGTERM else EXIT_SIGINT
-    return 0
+    with signals.handled(handler):
+        try:
+            sim.start()
+            context.add(sim.name, sim)
+            print(f"{sim.describe()} (Ctrl-C to stop)", flush=True)
+            deadline = args.duration
+            waited = 0.0
+            while not stop.wait(0.05):
+                sim.check()
+                waited += 0.05
+                if deadline is not None and waited >= deadline:
+                    break
+        finally:
+            sim.stop()
+    return signals.exit_code(received[0]) if received else 0
 
 
 def cmd_collect(args: argparse.Namespace) -> int:

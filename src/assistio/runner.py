@@ -11,15 +11,13 @@ its time from a `SimulatedClock`: the same pipeline, as fast as it computes.
 from __future__ import annotations
 
 import signal
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
-from assistio import __version__, clock, schemas
+from assistio import __version__, clock, schemas, signals
 from assistio.arm import Arm
 from assistio.config import PipelineConfig
 from assistio.context import ArmView, InterfaceView, PipelineServices, StageContext
@@ -41,14 +39,14 @@ from assistio.pipeline import (
 )
 from assistio.recording import Recorder
 from assistio.safety import SafetyEvent, SafetyStage
+from assistio.signals import EXIT_SIGINT as EXIT_SIGINT
+from assistio.signals import EXIT_SIGTERM as EXIT_SIGTERM
 from assistio.sim import SimContext, Simulator
 from assistio.status import StatusLine
 from assistio.timing import CycleTimer, TimingSummary
 
 EXIT_OK = 0
 EXIT_ERROR = 1
-EXIT_SIGINT = 130
-EXIT_SIGTERM = 143
 
 #: Called once per tick after recording, with the frame and the command sent (tests, tools).
 TickHook = Callable[[Frame, ArmCommand], None]
@@ -120,29 +118,24 @@ class Runner:
         # plus virtual time.
         self._wall_offset_ns = time.time_ns() - int(clock.now() * 1e9)
         exit_code, reason = EXIT_OK, "completed"
-        previous = self._install_signals()
         shutdown_errors: list[str] = []
-        try:
-            with FaultMonitor() as monitor:
-                try:
-                    self._start()
-                    self._loop(monitor)
-                    if self._signal is not None:
-                        raise _Stop
-                except _Stop:
-                    name = signal.Signals(self._signal or signal.SIGINT).name
-                    exit_code = EXIT_SIGTERM if self._signal == signal.SIGTERM else EXIT_SIGINT
-                    reason = f"interrupted by {name}"
-                except KeyboardInterrupt:
-                    exit_code, reason = EXIT_SIGINT, "interrupted by SIGINT"
-                except AssistioError as exc:
-                    exit_code, reason = EXIT_ERROR, f"{type(exc).__name__}: {exc}"
-                except Exception as exc:
-                    exit_code, reason = EXIT_ERROR, f"{type(exc).__name__}: {exc}"
-                finally:
-                    shutdown_errors = self._shutdown(reason)
-        finally:
-            self._restore_signals(previous)
+        with signals.handled(self.request_stop), FaultMonitor() as monitor:
+            try:
+                self._start()
+                self._loop(monitor)
+                if self._signal is not None:
+                    raise _Stop
+            except _Stop:
+                signum = self._signal or signal.SIGINT
+                exit_code, reason = signals.exit_code(signum), signals.reason(signum)
+            except KeyboardInterrupt:
+                exit_code, reason = EXIT_SIGINT, "interrupted by SIGINT"
+            except AssistioError as exc:
+                exit_code, reason = EXIT_ERROR, f"{type(exc).__name__}: {exc}"
+            except Exception as exc:
+                exit_code, reason = EXIT_ERROR, f"{type(exc).__name__}: {exc}"
+            finally:
+                shutdown_errors = self._shutdown(reason)
         if exit_code == EXIT_OK and shutdown_errors:
             exit_code, reason = EXIT_ERROR, f"shutdown failed: {shutdown_errors[0]}"
         timing = self.timer.summary() if self.timer.ticks else None
@@ -349,25 +342,6 @@ class Runner:
             self._log_ns(t),
             {"t": t, "kind": kind, "message": message, "source": source},
         )
-
-    def _install_signals(self) -> dict[int, Any] | None:
-        if threading.current_thread() is not threading.main_thread():
-            return None
-
-        def handler(signum: int, _frame: FrameType | None) -> None:
-            self._signal = signum
-
-        previous = {}
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            previous[signum] = signal.signal(signum, handler)
-        return previous
-
-    @staticmethod
-    def _restore_signals(previous: dict[int, Any] | None) -> None:
-        if previous:
-            for signum, handler in previous.items():
-                signal.signal(signum, handler)
-
 
 def summary_json(summary: TimingSummary) -> dict[str, Any]:
     return {

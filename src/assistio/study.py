@@ -12,21 +12,18 @@ ended; `assistio run` turns that into the one-line "stopped" message and 130 / 1
 
 from __future__ import annotations
 
-import signal
 from abc import abstractmethod
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from types import FrameType
 
+from assistio import signals
 from assistio.config import PipelineConfig
 from assistio.errors import ConfigurationError
 from assistio.plugin import Plugin, PluginConfig
-from assistio.runner import EXIT_SIGINT, EXIT_SIGTERM
 
 #: The signals that stop a study, as they stop a plain run.
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,12 +48,12 @@ class Stopped(Exception):
 
     @property
     def reason(self) -> str:
-        text = f"interrupted by {signal.Signals(self.signum).name}"
+        text = signals.reason(self.signum)
         return f"{text} ({self.detail})" if self.detail else text
 
     @property
     def exit_code(self) -> int:
-        return EXIT_SIGTERM if self.signum == signal.SIGTERM else EXIT_SIGINT
+        return signals.exit_code(self.signum)
 
 
 @contextmanager
@@ -67,15 +64,11 @@ def stop_on_signals() -> Iterator[None]:
     `Stopped` itself once they are gone); this covers the study's own computing.
     """
 
-    def handler(signum: int, _frame: FrameType | None) -> None:
+    def stop(signum: int) -> None:
         raise Stopped(signum)
 
-    previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
-    try:
+    with signals.handled(stop):
         yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
 
 
 class Study(Plugin):

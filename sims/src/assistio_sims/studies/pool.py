@@ -25,11 +25,11 @@ import traceback
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
-from types import FrameType
 from typing import Any, TypeVar
 
 from assistio.errors import AssistioError
-from assistio.study import STOP_SIGNALS, Stopped
+from assistio.signals import handled
+from assistio.study import Stopped
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -173,19 +173,8 @@ def _close(process: subprocess.Popen[bytes]) -> None:
 @contextmanager
 def _recording(signals: list[int]) -> Iterator[None]:
     """While the block runs, SIGINT and SIGTERM are appended to `signals` (main thread)."""
-    if threading.current_thread() is not threading.main_thread():
+    with handled(signals.append):
         yield
-        return
-
-    def handler(signum: int, _frame: FrameType | None) -> None:
-        signals.append(signum)
-
-    previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
-    try:
-        yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
 
 
 # --- the worker side --------------------------------------------------------------------
