@@ -6,6 +6,7 @@ tests/test_study_stop.py; here the pool's own contract, with tiny functions.
 
 from __future__ import annotations
 
+import os
 import pickle
 import signal
 import subprocess
@@ -24,6 +25,11 @@ def test_every_item_runs_and_results_keep_the_items_order() -> None:
                            on_result=lambda i, r: seen.append((i, r)))  # fmt: skip
     assert results == [9, 1, 16, 1, 25]
     assert sorted(seen) == [(0, 9), (1, 1), (2, 16), (3, 1), (4, 25)]
+
+
+def test_each_worker_takes_item_after_item_in_one_interpreter() -> None:
+    pids = pool.run_all(work.process_id, range(6), 2)
+    assert len(set(pids)) == 2 and os.getpid() not in pids
 
 
 def test_no_items_start_no_worker_and_zero_workers_is_refused() -> None:
