@@ -42,6 +42,17 @@ def signal_json(value: Any) -> Any:
     return value
 
 
+def changed(before: tuple[Any, ...], after: tuple[Any, ...]) -> list[str]:
+    """The signals whose value in `after` is not the same object as in `before` (two
+    `Frame.snapshot`s)."""
+    if len(after) == len(before) and all(map(operator.is_, after, before)):
+        return []  # the common case, checked in C
+    n = len(STANDARD_SIGNALS)
+    names = [s for s, a, b in zip(STANDARD_SIGNALS, after, before, strict=False) if a is not b]
+    old, new = dict(before[n:]), dict(after[n:])
+    return names + [k for k in old.keys() | new.keys() if old.get(k) is not new.get(k)]
+
+
 @dataclass(slots=True)
 class Frame:
     """One tick: time, the interface sample, the arm state and the command being built.
@@ -90,22 +101,9 @@ class Frame:
             self.data[signal] = value
 
     def snapshot(self) -> tuple[Any, ...]:
-        """Every signal's current value, to find what a stage changed (compared by identity)."""
+        """Every signal's current value, to find what a stage changed (see `changed`)."""
         values = tuple(getattr(self, s) for s in STANDARD_SIGNALS)
         return values + tuple(self.data.items()) if self.data else values
-
-    def changed_since(self, snapshot: tuple[Any, ...]) -> list[str]:
-        """The signals whose value is not the same object as in `snapshot`."""
-        now = self.snapshot()
-        if len(now) == len(snapshot) and all(map(operator.is_, now, snapshot)):
-            return []  # the common case, checked in C
-        n = len(STANDARD_SIGNALS)
-        changed = [s for s, a, b in zip(STANDARD_SIGNALS, now, snapshot, strict=False)
-                   if a is not b]  # fmt: skip
-        before = dict(snapshot[n:])
-        changed += [k for k in before.keys() | self.data.keys()
-                    if before.get(k) is not self.data.get(k)]  # fmt: skip
-        return changed
 
     def annotate(self, stage: str, **values: Any) -> None:
         self.annotations.setdefault(stage, {}).update(values)

@@ -24,7 +24,7 @@ from assistio.context import ArmView, InterfaceView, PipelineServices, StageCont
 from assistio.errors import AssistioError, ContractViolation
 from assistio.faults import FaultMonitor
 from assistio.filter import Filter
-from assistio.frame import Frame, signal_json
+from assistio.frame import Frame, changed, signal_json
 from assistio.interface import Interface
 from assistio.lifecycle import State
 from assistio.messages import ArmCommand
@@ -261,10 +261,11 @@ class Runner:
             arm_view._update(frame.state)
             producers = dict(devices)
             stages: dict[str, dict[str, Any]] | None = {} if recorder else None
+            before = frame.snapshot()
             for flt, outputs in writes:
-                before = frame.snapshot()
                 flt.step(frame)
-                for signal_name in frame.changed_since(before):
+                after = frame.snapshot()
+                for signal_name in changed(before, after):
                     if signal_name not in outputs:
                         raise ContractViolation(
                             f"filter {flt.name} changed {signal_name}, which it does not "
@@ -272,8 +273,9 @@ class Runner:
                         )
                     producers[signal_name] = flt.name
                     if stages is not None:
-                        changed = stages.setdefault(flt.name, {})
-                        changed[signal_name] = signal_json(frame.get(signal_name))
+                        recorded = stages.setdefault(flt.name, {})
+                        recorded[signal_name] = signal_json(frame.get(signal_name))
+                before = after
             now = clock.now()
             command, event = safety.step(frame, now, producers)
             if event is not None:

@@ -77,6 +77,9 @@ class _Refused(Exception):
         self.kind, self.message, self.source = kind, message, source
 
 
+_FLOAT = np.dtype(np.float64)
+
+
 def _finite(values: Vector) -> bool:
     # One C call, cheaper than sum() for short vectors: the dot product is non-finite when
     # any element is (or when the values are absurd, beyond 1e154, which deserves a stop
@@ -116,6 +119,11 @@ def _check_time(t: Any, now: float, limit: float, what: str, kind: str,
 
 def _check_vector(values: Any, size: int | None, what: str, source: str | None) -> Vector:
     """`values` as a finite float vector of `size` (any length when None)."""
+    if (type(values) is np.ndarray and values.dtype is _FLOAT and values.ndim == 1
+            and (size is None or values.shape[0] == size)):  # fmt: skip
+        if _finite(values):  # what drivers and filters send: checked without a copy
+            return values
+        raise _Refused("non-finite", f"non-finite {what} from {source}", source)
     try:
         v = np.asarray(values, dtype=float)
     except (TypeError, ValueError):
