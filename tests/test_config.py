@@ -138,6 +138,32 @@ BAD = [
         ("[filters[0]] (chain_filters:ActionToTwist):", "reads action"),
         cli=False,
     ),
+    *[
+        Bad(
+            f"not-a-class-in-{table}",
+            text,
+            (f"[{table}] plugin: 'json:loads' is a function, not a plugin class",),
+            cli=table == "arm",
+        )
+        for table, text in (
+            ("arm", INTERFACE + TWIST + '[arm]\nplugin = "json:loads"\n'),
+            ("interface", '[interface]\nplugin = "json:loads"\n' + TWIST + ARM),
+            ("filters[0]", INTERFACE + '[[filters]]\nplugin = "json:loads"\n' + ARM),
+            ("sim.x", INTERFACE + TWIST + ARM + '[sim.x]\nplugin = "json:loads"\n'),
+        )
+    ],
+    Bad(
+        "nested-too-deeply",
+        "[pipeline]\nrate = " + "[" * 1000 + "]" * 1000 + "\n" + INTERFACE + TWIST + ARM,
+        ("invalid TOML: nested too deeply",),
+    ),
+    Bad(
+        "non-finite-workspace",
+        "[safety]\nworkspace = { min = [nan, 0.0, 0.0], max = [1.0, 1.0, 1.0] }\n"
+        + INTERFACE + TWIST + ARM,
+        ("[safety] workspace.min.0: Input should be a finite number",),
+        cli=False,
+    ),
     Bad(
         "filter-writes-the-arm-state",
         INTERFACE + TWIST + '[[filters]]\nplugin = "chain_filters:StateRewriter"\n' + ARM,

@@ -104,7 +104,7 @@ def test_interface_has_no_kinematics(root: Path) -> None:
 
 def test_syntax_error_reports_line_and_column(root: Path) -> None:
     write(root, "bad", '[device]\nname = "bad"\nkind = = "arm"\n')
-    with pytest.raises(ConfigurationError, match=r"device\.toml: TOML syntax error") as err:
+    with pytest.raises(ConfigurationError, match=r"device\.toml: invalid TOML") as err:
         devices.load("bad")
     assert "line 3" in str(err.value) and "column" in str(err.value)
     assert str(root / "bad") in str(err.value)

@@ -7,7 +7,6 @@ traceback; TOML syntax errors keep tomllib's line and column.
 from __future__ import annotations
 
 import copy
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,7 +14,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from assistio import registry
+from assistio import registry, tomlfile
 from assistio.errors import ConfigurationError
 from assistio.plugin import PluginConfig
 from assistio.registry import Kind
@@ -158,6 +157,10 @@ def _stage(path: Path, kind: Kind, table: str, raw: Any, default_name: str) -> S
         raise ConfigurationError(f"{path}: [{table}] plugin: {exc}") from None
     except Exception as exc:
         raise ConfigurationError(f"{path}: [{table}] plugin: {exc}") from None
+    if not isinstance(cls, type):
+        raise ConfigurationError(
+            f"{path}: [{table}] plugin: {plugin!r} is a {type(cls).__name__}, not a plugin class"
+        )
     model: type[PluginConfig] = getattr(cls, "Config", PluginConfig)
     try:
         validated = model.model_validate(options)
@@ -168,11 +171,7 @@ def _stage(path: Path, kind: Kind, table: str, raw: Any, default_name: str) -> S
 
 def parse(text: str, path: Path) -> PipelineConfig:
     """Validate a pipeline given as TOML text; `path` names it in errors."""
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigurationError(f"{path}: invalid TOML: {exc}") from None
-    return build(raw, path)
+    return build(tomlfile.loads(text, path), path)
 
 
 def load(path: str | Path) -> PipelineConfig:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import functools
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, ValidationError, model_validator
 
+from assistio import tomlfile
 from assistio.errors import ConfigurationError
 
 __all__ = [
@@ -242,9 +242,7 @@ def _load(key: str, roots: tuple[Path, ...]) -> DeviceDescription:
 def _parse(folder: Path) -> DeviceDescription:
     file = folder / DESCRIPTION_FILE
     try:
-        raw = tomllib.loads(file.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigurationError(f"{file}: TOML syntax error: {exc}") from None
+        raw = tomlfile.loads(file.read_text(encoding="utf-8"), file)
     except OSError as exc:
         raise ConfigurationError(f"{file}: cannot read: {exc}") from None
     try:

@@ -12,7 +12,6 @@ and the key, because a silently ignored typo would put an obstacle where none wa
 
 from __future__ import annotations
 
-import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -21,6 +20,7 @@ import numpy as np
 import pinocchio as pin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from assistio import tomlfile
 from assistio.errors import ConfigurationError
 
 Vec3 = tuple[float, float, float]
@@ -182,11 +182,7 @@ class Scene(_Strict):
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigurationError(f"{path}: cannot read scene: {exc.strerror}") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigurationError(f"{path}: invalid TOML: {exc}") from None
-        return cls.from_dict(data, source=str(path))
+        return cls.from_dict(tomlfile.loads(text, path), source=str(path))
 
 
 def shipped_scenes() -> list[str]:
